@@ -5,19 +5,11 @@ from pathlib import Path
 import numpy as np
 
 from hybridgran.bench_runs import ERROR_KEYS
+from hybridgran.figures import pyplot
 
 LABELS = {"err_runout_rel": "runout (rel.)", "err_height_rel": "final height (rel.)",
           "err_angle_deg": "angle of repose (deg)", "err_profile_l2": "profile L2 / H0"}
 CLASS_STYLE = {"stable": ("o", "tab:green"), "unstable-diagnosed": ("s", "tab:orange"), "crashed": ("X", "tab:red")}
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _save(fig, path):
@@ -25,7 +17,7 @@ def _save(fig, path):
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
-    _plt().close(fig)
+    pyplot().close(fig)
     return Path(path).name
 
 
@@ -36,7 +28,7 @@ def _positive(v):
 def pareto(rows, solver, path, keys=ERROR_KEYS):
     """Each error measure against wall time, one marker per dt factor, the default starred, the Pareto
     front drawn; the reference run (error 0) is listed in the title."""
-    plt = _plt()
+    plt = pyplot()
     rows = [r for r in rows if r["solver"] == solver and r["wall_time_s"]]
     keys = [k for k in keys if any(_positive(r.get(k)) for r in rows)]
     if not keys:
@@ -75,7 +67,7 @@ def pareto(rows, solver, path, keys=ERROR_KEYS):
 
 def convergence(rows, orders, solver, path):
     """Error against resolution (log-log) per measure with the observed order in the legend."""
-    plt = _plt()
+    plt = pyplot()
     rows = [r for r in rows if r["solver"] == solver and not r["is_reference"]]
     keys = [k for k in ERROR_KEYS if any(_positive(r.get(k)) for r in rows)]
     if not keys:
@@ -102,7 +94,7 @@ def convergence(rows, orders, solver, path):
 
 def throughput(tp, path):
     """Pair interactions/s of the SPH step, of the bare bound and of the peer."""
-    plt = _plt()
+    plt = pyplot()
     bars = []
     for size in tp.get("sizes", []):
         for r in size.get("rows", []):
@@ -131,7 +123,7 @@ def throughput(tp, path):
 
 def stability_map(rows, default_dt, path):
     """One panel per swept axis: dt factor (x) against the axis' parameter (y), marker per class."""
-    plt = _plt()
+    plt = pyplot()
     if not rows:
         return None
     axes_spec = {"dt x spacing": ("spacing_m", "spacing (mm)", 1e3), "dt x aspect ratio": ("aspect_ratio", "a = H0/L0", 1),

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridgran.deposit import free_surface_profile, measure_deposit
+from hybridgran.figures import pyplot, render, stacked_panels
 from hybridgran.fileio import atomic_path, write_csv, write_json
 
 PACKING_RANGE = (0.45, 0.65)       # colour scale of every packing-fraction map (SPH and DEM)
@@ -204,8 +205,10 @@ class CollapseRecorder:
     def write_profiles(self):
         return write_csv(self.out_dir / "profiles.csv", self.rows)
 
-    def finish(self, summary):
-        """Write profiles.csv, figures and summary.json (the engine's ``summary`` + deposit + geometry)."""
+    def finish(self, summary, extra_figures=()):
+        """Write profiles.csv, figures and summary.json (the engine's ``summary`` + deposit + geometry).
+        ``extra_figures``: the engine's own figure jobs (see :func:`hybridgran.figures.render`),
+        drawn beside the recorder's."""
         self.write_profiles()
         if self.energy["time_s"]:
             write_csv(self.out_dir / "energy.csv", self.energy)
@@ -219,62 +222,63 @@ class CollapseRecorder:
         data["aspect_ratio"] = g.aspect_ratio
         data["geometry"] = asdict(g)
         data["n_frames"] = self.n_frames
-        if self.figures and self.last is not None:
-            data["figures"] = [str(p.name) for p in self.write_figures()]
+        jobs = (self.figure_jobs() if self.figures and self.last is not None else []) + list(extra_figures)
+        if jobs:
+            data["figures"] = [Path(p).name for p in render(jobs)]
         write_json(self.out_dir / "summary.json", data)
         return data
 
-    def write_figures(self):
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        paths = []
-        g = self.geometry
+    def figure_jobs(self):
+        """No-argument callables that draw packing_maps.png (the map times and the last frame) and
+        profiles.png, each returning its path (for :func:`hybridgran.figures.render`)."""
         frames = [self.maps[t] for t in sorted(self.maps)]
         if self.last is not None and (not frames or frames[-1][0] < self.last[0]):
             t, x, z, _, pk = self.last
             frames.append((t, x, z, pk))
         frames = [f for f in frames if f[3] is not None]
-        if frames:
-            fig, axes = plt.subplots(len(frames), 1, figsize=(7, 1.6 + 1.6 * len(frames)), squeeze=False,
-                                     layout="constrained")
-            for ax, (t, x, z, pk) in zip(axes[:, 0], frames):
-                sc = ax.scatter(x, z, c=pk, s=4, cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0],
-                                vmax=PACKING_RANGE[1], linewidths=0)
-                ax.set_aspect("equal")
-                ax.set_ylabel("z (m)")
-                ax.set_title(f"t = {t:.3f} s", fontsize=9)
-            axes[-1, 0].set_xlabel("x (m)")
-            fig.colorbar(sc, ax=axes[:, 0].tolist(), label="packing fraction", shrink=0.8)
-            paths.append(self._save(fig, "packing_maps.png"))
-            plt.close(fig)
-        times = np.array(self.rows["time_s"])
-        if len(times):
-            fig, ax = plt.subplots(figsize=(7, 3.2))
-            uniq = np.unique(times)
-            pick = uniq[np.unique(np.linspace(0, len(uniq) - 1, min(len(uniq), 8)).round().astype(int))]
-            xs = np.array(self.rows["x_m"])
-            hs = np.array(self.rows["height_m"])
-            for t in pick:
-                sel = times == t
-                ax.plot(xs[sel] * 1e3, hs[sel] * 1e3, lw=1.2, label=f"{t:.2f} s")
-            ax.plot([0, g.initial_width_m * 1e3, g.initial_width_m * 1e3], [g.initial_height_m * 1e3] * 2 + [0],
-                    "k:", lw=0.8, label="initial")
-            ax.set_xlabel("x from the wall" if g.kind != "two-sided" else "|x| from the centre line")
-            ax.set_xlabel(ax.get_xlabel() + " (mm)")
-            ax.set_ylabel("height (mm)")
-            ax.set_aspect("equal")
-            ax.legend(fontsize=7, ncol=3)
-            paths.append(self._save(fig, "profiles.png"))
-            plt.close(fig)
-        return paths
+        jobs = [lambda: self._plot_packing_maps(frames)] if frames else []
+        if self.rows["time_s"]:
+            jobs.append(self._plot_profiles)
+        return jobs
 
-    def _save(self, fig, name):
+    def _plot_packing_maps(self, frames):
+        fig, axes, cax = stacked_panels(len(frames))
+        for ax, (t, x, z, pk) in zip(axes, frames):
+            sc = ax.scatter(x, z, c=pk, s=4, cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0],
+                            vmax=PACKING_RANGE[1], linewidths=0)
+            ax.set_aspect("equal")
+            ax.set_ylabel("z (m)")
+            ax.set_title(f"t = {t:.3f} s", fontsize=9)
+        axes[-1].set_xlabel("x (m)")
+        fig.colorbar(sc, cax=cax, label="packing fraction")
+        return self._save(fig, "packing_maps.png")
+
+    def _plot_profiles(self):
+        plt = pyplot()
+        g = self.geometry
+        times = np.array(self.rows["time_s"])
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        uniq = np.unique(times)
+        pick = uniq[np.unique(np.linspace(0, len(uniq) - 1, min(len(uniq), 8)).round().astype(int))]
+        xs = np.array(self.rows["x_m"])
+        hs = np.array(self.rows["height_m"])
+        for t in pick:
+            sel = times == t
+            ax.plot(xs[sel] * 1e3, hs[sel] * 1e3, lw=1.2, label=f"{t:.2f} s")
+        ax.plot([0, g.initial_width_m * 1e3, g.initial_width_m * 1e3], [g.initial_height_m * 1e3] * 2 + [0],
+                "k:", lw=0.8, label="initial")
+        ax.set_xlabel("x from the wall" if g.kind != "two-sided" else "|x| from the centre line")
+        ax.set_xlabel(ax.get_xlabel() + " (mm)")
+        ax.set_ylabel("height (mm)")
+        ax.set_aspect("equal")
+        ax.legend(fontsize=7, ncol=3)
+        return self._save(fig, "profiles.png", tight=True)  # equal aspect: crop the margins
+
+    def _save(self, fig, name, tight=False):
         path = self.out_dir / name
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
+            fig.savefig(tmp, dpi=120, bbox_inches="tight" if tight else None, format="png")
+        pyplot().close(fig)
         return path
 
     # --- checkpoints --------------------------------------------------------------------------

@@ -32,7 +32,6 @@ energy released) or ``[dem] t_end_s``. Output times are t = step * dt after the 
 """
 import argparse
 import functools
-import importlib
 import json
 import math
 import platform
@@ -47,6 +46,7 @@ from hybridgran import __version__
 from hybridgran.collapse_output import PACKING_COLORMAP, PACKING_RANGE, CollapseGeometry, CollapseRecorder
 from hybridgran.dumps import iter_frames
 from hybridgran.errors import EngineError, InputError
+from hybridgran.figures import pyplot, stacked_panels
 from hybridgran.fileio import atomic_path
 from hybridgran.materials import Materials, load_materials
 from hybridgran.scene import Scene, load_scene
@@ -382,11 +382,8 @@ class CollapseOutputs:
                                          figures=output["figures"])
         self.cell, self.kernel = GRID_CELL_DIAMETERS * self.d, GRID_KERNEL_DIAMETERS * self.d
         self.z_max = float(np.max(self.settled["z"] + self.settled["radius"])) + 4.0 * self.kernel
-        if output["figures"]:  # imported now, while the engine runs, rather than after it
-            import matplotlib
-
-            matplotlib.use("Agg")
-            importlib.import_module("matplotlib.pyplot")
+        if output["figures"]:
+            pyplot()  # imported now, while the engine runs, rather than after it
 
     def _add(self, t, cols):
         n0 = len(self.settled["id"])
@@ -454,12 +451,13 @@ class CollapseOutputs:
                              "colour_range": list(PACKING_RANGE)},
             "dumps": "dem/dump.collapse.<step>.txt (t = step * dt_s), dem/dump.settled.txt, dem/dump.final.txt",
         }
-        _write_grids(self.out_dir, recorder, self.grids, self.xc, self.zc, geometry, scene, summary)
-        return recorder.finish(summary)
+        pick = _write_grids(self.out_dir, recorder, self.grids, self.xc, self.zc)
+        jobs = [lambda: _plot_grids(self.out_dir, self.grids, pick, self.xc, self.zc, summary)] if scene.output["figures"] else []
+        return recorder.finish(summary, extra_figures=jobs)
 
 
-def _write_grids(out_dir, recorder, grids, xc, zc, geometry, scene, summary):
-    """packing_grid.npz (the coarse-grained maps at the map times and the last) and packing_grid.png."""
+def _write_grids(out_dir, recorder, grids, xc, zc):
+    """packing_grid.npz: the coarse-grained maps at the map times and the last; returns their times."""
     times = sorted(grids)
     pick = sorted({min(times, key=lambda t: abs(t - m)) for m in recorder.map_times_s if m <= times[-1] * 1.5}
                   | {times[-1]})
@@ -468,27 +466,26 @@ def _write_grids(out_dir, recorder, grids, xc, zc, geometry, scene, summary):
     with atomic_path(Path(out_dir) / "packing_grid.npz") as tmp:
         with open(tmp, "wb") as fh:
             np.savez_compressed(fh, **arrays)
-    if not scene.output["figures"]:
-        return
-    import matplotlib
+    return pick
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(pick), 1, figsize=(7, 1.6 + 1.7 * len(pick)), squeeze=False,
-                             constrained_layout=True)
-    for ax, t in zip(axes[:, 0], pick):
+def _plot_grids(out_dir, grids, pick, xc, zc, summary):
+    """packing_grid.png: the maps of packing_grid.npz; returns its path."""
+    fig, axes, cax = stacked_panels(len(pick), panel_height_in=1.7)
+    for ax, t in zip(axes, pick):
         im = ax.imshow(grids[t].T, origin="lower", extent=(xc[0], xc[-1], zc[0], zc[-1]),
                        cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0], vmax=PACKING_RANGE[1], aspect="equal")
         ax.set_title(f"{summary['engine']}  t = {t:.3f} s  ({summary['n_particles']} grains of "
                      f"{summary['grain_diameter_m'] * 1e3:.2g} mm)", fontsize=8)
         ax.set_ylabel("z (m)")
         ax.set_ylim(0, zc[-1])
-    axes[-1, 0].set_xlabel("x (m)")
-    fig.colorbar(im, ax=axes[:, 0].tolist(), label="packing fraction (coarse-grained)", shrink=0.8)
-    with atomic_path(Path(out_dir) / "packing_grid.png") as tmp:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
-    plt.close(fig)
+    axes[-1].set_xlabel("x (m)")
+    fig.colorbar(im, cax=cax, label="packing fraction (coarse-grained)")
+    path = Path(out_dir) / "packing_grid.png"
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    pyplot().close(fig)
+    return path
 
 
 # ---- command line -------------------------------------------------------------------------------

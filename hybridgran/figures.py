@@ -1,17 +1,60 @@
 """Calibration figures: the paper's Fig. 1 (A1 and A4 against scalar strain and bulk density, with
-the fitted surfaces) and Fig. 2 (DEM stress against the law's stress along the load/unload history)."""
+the fitted surfaces) and Fig. 2 (DEM stress against the law's stress along the load/unload history);
+:func:`render`, which draws a run's independent figures side by side."""
+import multiprocessing
+import os
 from pathlib import Path
 
 import numpy as np
 
+_JOBS = []  # the figure jobs of the current render(), inherited by its forked workers
 
-def _pyplot():
+
+def _run_job(k):
+    return _JOBS[k]()
+
+
+def render(jobs):
+    """Call each of ``jobs`` (no-argument callables, each drawing and writing one figure and
+    returning its path) and return their results in order.
+
+    Matplotlib draws on one core, a figure about half a second, and a run's figures depend on
+    nothing but the data they were given: several jobs run in forked worker processes, one per
+    core, so the figures a run ends with cost the slowest of them rather than their sum. Serial
+    where fork is unavailable or there is one core or one job."""
+    global _JOBS
+    jobs = list(jobs)
+    workers = min(len(jobs), os.cpu_count() or 1)
+    if workers < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return [job() for job in jobs]
+    _JOBS = jobs
+    try:
+        with multiprocessing.get_context("fork").Pool(workers) as pool:
+            return pool.map(_run_job, range(len(jobs)), chunksize=1)
+    finally:
+        _JOBS = []
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (files only, no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def stacked_panels(n, panel_height_in=1.6, width_in=7.0):
+    """(fig, axes, colorbar axes): ``n`` map panels one above the other on a common x axis and a
+    colour bar at the right, placed by hand (a constrained layout and a tight bounding box each cost a full extra
+    draw: together they doubled the time to write a run's maps)."""
+    plt = pyplot()
+    height = 0.6 + panel_height_in * n
+    fig, axes = plt.subplots(n, 1, figsize=(width_in, height), squeeze=False, sharex=True)
+    fig.subplots_adjust(left=0.1, right=0.86, bottom=0.45 / height, top=1 - 0.3 / height, hspace=0.5)
+    cax = fig.add_axes((0.89, 0.5 - 0.3 * min(1.0, 2.0 / n), 0.02, 0.6 * min(1.0, 2.0 / n)))
+    return fig, axes[:, 0], cax
 
 
 def plot_calibration(states, law, out_dir):
@@ -22,7 +65,7 @@ def plot_calibration(states, law, out_dir):
 
 
 def _fig1(states, law, path):
-    plt = _pyplot()
+    plt = pyplot()
     strain = np.column_stack([states[c] for c in ("exx", "eyy", "ezz", "gxy", "gyz", "gzx")])
     e_n = np.linalg.norm(strain[:, :3], axis=1)
     e_s = np.linalg.norm(strain[:, 3:], axis=1)
@@ -58,7 +101,7 @@ def _fig1(states, law, path):
 
 
 def _fig2(states, law, path):
-    plt = _pyplot()
+    plt = pyplot()
     strain = np.column_stack([states[c] for c in ("exx", "eyy", "ezz", "gxy", "gyz", "gzx")])
     stress = np.column_stack([states[c] for c in ("sxx_Pa", "syy_Pa", "szz_Pa", "sxy_Pa", "syz_Pa", "szx_Pa")])
     rho = np.asarray(states["bulk_density_kgm3"])

@@ -33,6 +33,7 @@ from hybridgran.errors import InputError
 from hybridgran.experiments import (BALMFORTH_KERSWELL_2005, LAJEUNESSE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT,
                                     LUBE_2005_RUNOUT, PAPER_ANGLE_OF_REPOSE_DEG, PAPER_ANGLE_SOURCE,
                                     final_height_scaling, runout_scaling)
+from hybridgran.figures import pyplot
 from hybridgran.fileio import atomic_path, write_json
 
 ENGINES = ("sph", "lammps", "liggghts")
@@ -365,17 +366,8 @@ def report_warnings(runs):
 
 # ---------------------------------------------------------------- figures
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _save(fig, path):
-    plt = _pyplot()
+    plt = pyplot()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
@@ -383,7 +375,7 @@ def _save(fig, path):
 
 
 def plot_profiles(runs, panels, path):
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), sharey=True, squeeze=False)
     ref = runs[0]
     for ax, (title, times) in zip(axes[0], panels):
@@ -401,7 +393,7 @@ def plot_profiles(runs, panels, path):
 
 
 def plot_scalings(runs, comparisons, path):
-    plt = _pyplot()
+    plt = pyplot()
     a_runs = [c["aspect_ratio"] for c in comparisons]
     a = np.geomspace(min(0.2, 0.5 * min(a_runs)), max(5.0, 2.0 * max(a_runs)), 400)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
