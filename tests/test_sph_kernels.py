@@ -174,3 +174,28 @@ def test_shepard_density_filter():
     wv = np.array([w2(r, h) for r in np.linalg.norm(pos - pos[inner], axis=1)])
     assert out[inner] == pytest.approx((mass * wv).sum() / (mass / rho * wv).sum(), rel=1e-12)
     assert 1000.0 < out[inner] < 1500.0 and out[-1] == pytest.approx(700.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_one_pass_state_check_agrees_with_the_detailed_scan(dim):
+    """all_sound (the per-step fast path) is True exactly when first_bad finds nothing, for each
+    kind of blow-up first_bad names: NaN or inf in stress, acceleration, velocity or position, a
+    runaway speed, a particle outside the domain."""
+    from hybridgran.sph.checks import all_sound, first_bad
+
+    rng = np.random.default_rng(3)
+    n = 200
+    bounds = (-0.1, 0.3, -0.01, 0.2)
+    base = {"pos": rng.uniform(0.0, 0.1, (n, dim)), "vel": rng.normal(0.0, 0.1, (n, dim)),
+            "sig_s": rng.normal(0.0, 50.0, (n, 4 if dim == 2 else 6)), "acc": rng.normal(0.0, 5.0, (n, dim))}
+    cases = [(name, -1, value) for name in base for value in (np.nan, np.inf, -np.inf)]
+    cases += [("vel", 0, 20.0), ("pos", 0, 0.5), ("pos", -1, -0.05)]
+    for case in [None, *cases]:
+        state = {k: v.copy() for k, v in base.items()}
+        if case is not None:
+            name, column, value = case
+            state[name][rng.integers(n), column] = value
+        args = (n, state["pos"], state["vel"], state["sig_s"], state["acc"], *bounds, 5.0)
+        code, _ = first_bad(*args)
+        assert (code == 0) == (case is None), case
+        assert all_sound(*args) == (code == 0), case

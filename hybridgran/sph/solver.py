@@ -33,7 +33,7 @@ from hybridgran.law import Law
 from hybridgran.materials import load_materials
 from hybridgran.sph import equations2d as eq
 from hybridgran.sph import equations3d as eq3
-from hybridgran.sph.checks import first_bad, step_limits
+from hybridgran.sph.checks import all_sound, first_bad, step_limits
 from hybridgran.sph.constitutive import Kinetic, QuasiStatic, elastic_moduli_table
 from hybridgran.sph.neighbours import NeighbourList
 from hybridgran.sph.smoothing import SUPPORT, w2, w3
@@ -251,8 +251,9 @@ class Stepper:
 
     def guard(self, p):
         """The non-penetration guard of :func:`eq.kick_drift_2d` for the walls still present."""
-        key = tuple(np.unique(p.wall_id[p.nf:]).tolist())
-        if getattr(self, "_guard_key", None) != key:
+        # the walls present change only when walls are removed, which changes the dummy count
+        if getattr(self, "_guard_layout", None) != (p.nf, len(p.wall_id)):
+            key = tuple(np.unique(p.wall_id[p.nf:]).tolist())
             s = self.setup
             near = GUARD_DISTANCE * s.spacing
             width = s.scene.lattice[0] * s.spacing
@@ -262,7 +263,7 @@ class Stepper:
                 near_y = GUARD_DISTANCE * s.spacing_y
                 guard += [near_y, s.scene.depth_m - near_y]
             self._guard = np.array(guard)
-            self._guard_key = key
+            self._guard_layout = (p.nf, len(p.wall_id))
         return self._guard
 
     def time_step(self, p):
@@ -336,6 +337,8 @@ class Stepper:
             raise InstabilityError(f"{stage} step {step}, t = {t:.6g} s: time step collapsed to {dt:.3g} s "
                                    f"(first step {self.dt0:.3g} s); sound speed {p.c[:p.nf].max():.3g} m/s")
         lo_x, hi_x, lo_z, hi_z = s.bounds
+        if all_sound(p.nf, p.pos, p.vel, p.sig_s, p.acc, lo_x, hi_x, lo_z, hi_z, s.u_max):
+            return
         code, i = first_bad(p.nf, p.pos, p.vel, p.sig_s, p.acc, lo_x, hi_x, lo_z, hi_z, s.u_max)
         if code == 0:
             return
