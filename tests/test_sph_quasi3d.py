@@ -65,7 +65,7 @@ def _accelerations(state, nl, h, depth, alpha, any_art):
     acc, push = np.empty((n, 3)), np.empty((n, 4))
     eq3.accelerations_3d(state["pos"], state["vel"], state["rho"], state["mass"], state["sig"], state["art"],
                          state["c"], n, nl.nbr, nl.nnb, np.full(n, -1), h, 1e4,
-                         depth, alpha, 0.0, -9.81, any_art, acc, push)
+                         depth, alpha, 0.0, 0.0, -9.81, any_art, acc, push)
     return acc, push
 
 

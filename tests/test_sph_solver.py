@@ -183,6 +183,21 @@ def test_blow_up_is_detected_and_diagnosed(tmp_path):
     assert data["status"] == "unstable" and "dt_factor" in data["diagnosis"]
 
 
+def test_particles_clumping_onto_each_other_is_diagnosed():
+    """A clump (here three quarters of the bed moved into a tenth of a spacing) fills rows far past any
+    granular packing: the next check names it, the particle and the step, rather than letting
+    every step cost the square of the clump."""
+    run = Run(load_scene("one-sided", SMALL_BED), progress=False)
+    run.settle()
+    p, st = run.p, run.stepper
+    st.check(p, 1, 0.0, 1e-5)  # the settled bed passes
+    k = 3 * p.nf // 4
+    p.pos[:k] = p.pos[0] + 0.1 * run.setup.spacing * np.random.default_rng(0).random((k, 2))
+    st.neighbours(p, force=True)
+    with pytest.raises(InstabilityError, match=r"step 2, t = 0\.001 s.*particles clumping: particle \d+ .* has \d+ neighbours"):
+        st.check(p, 2, 1e-3, 1e-5)
+
+
 def test_initial_disorder_is_seeded_and_bounded():
     from hybridgran.sph.solver import initial_particles, make_setup
 
@@ -198,3 +213,47 @@ def test_initial_disorder_is_seeded_and_bounded():
     shift = np.abs(a.pos[:a.nf] - lattice.pos[:a.nf])
     assert 0.1 * setup.spacing < shift.max() <= 0.15 * setup.spacing + 1e-12
     np.testing.assert_array_equal(a.pos[a.nf:], lattice.pos[a.nf:])  # walls untouched
+
+
+SLOPE_BED = {**SMALL_BED, "column.height_m": 0.02, "physics.side_wall_friction": False}
+
+
+def _tilted_bed(theta_deg, t_s=0.25):
+    """A settled bed in its closed box with gravity then tilted by theta in the x-z plane (an
+    inclined box): (largest down-slope displacement in spacings, kinetic energy at the end over its
+    peak, the run)."""
+    run = Run(load_scene("one-sided", SLOPE_BED), progress=False)
+    run.settle()
+    p, st, g = run.p, run.stepper, run.setup.gravity
+    x0 = p.pos[:p.nf, 0][np.argsort(p.ids)]
+    gravity = (g * np.sin(np.radians(theta_deg)), -g * np.cos(np.radians(theta_deg)))
+    t, ke = 0.0, []
+    while t < t_s:
+        dt = st.time_step(p)
+        p = st.step(p, dt, gravity=gravity)
+        t += dt
+        ke.append(0.5 * float((p.mass[:p.nf] * (p.vel[:p.nf] ** 2).sum(1)).sum()))
+    run.p = p
+    dx = (p.pos[:p.nf, 0][np.argsort(p.ids)] - x0) / run.setup.spacing
+    return dx.max(), ke[-1] / max(ke), run
+
+
+def test_a_slope_below_the_laws_friction_angle_stands_and_one_above_it_flows():
+    """Infinite-slope stability of a cohesionless material: a free surface inclined at theta to the
+    horizontal stands while tan(theta) is below the friction it can mobilise. The strongest the law
+    gets in simple shear is mu_max = max_e F4(e, rho) (the Drucker-Prager cone sqrt(J2) <= sqrt(3)
+    mu P_eq, equal normal stresses), i.e. theta_max = atan(sqrt(3) mu_max) (about 35 deg for the
+    embedded law). Tilting gravity tilts the bed's surface: at 20 deg the bed only strains
+    elastically and comes to rest (no particle moves a quarter of a spacing); at 50 deg, past
+    theta_max, its surface flows down to the lower wall (more than a spacing)."""
+    from hybridgran.law import law_mobilised_friction
+
+    low_dx, low_ke, run = _tilted_bed(20.0)
+    la = run.setup.law.arrays
+    rho = float(np.median(run.p.rho[:run.p.nf]))
+    mu_max = max(law_mobilised_friction(la, e, rho) for e in np.geomspace(la.e_min_shear, la.e_max_shear, 200))
+    theta_max = np.degrees(np.arctan(np.sqrt(3.0) * mu_max))
+    assert 20.0 < theta_max < 50.0
+    assert low_dx < 0.25 and low_ke < 1e-2
+    high_dx, _, _ = _tilted_bed(50.0)
+    assert high_dx > 1.0

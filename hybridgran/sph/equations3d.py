@@ -94,9 +94,9 @@ def extrapolate_wall_velocity_3d(pos, vel, rho, nf, nbr, nnb, wall_id, normals, 
 
 
 @numba.njit(**PARALLEL)
-def extrapolate_wall_stress_3d(pos, rho, sig_m, nf, nbr, nnb, wall_id, h, gz):
-    """Dummy stress (Adami et al. 2012, hydrostatic term on the normal components; the shear
-    components that the wall's reflection reverses are mirrored)."""
+def extrapolate_wall_stress_3d(pos, rho, sig_m, nf, nbr, nnb, wall_id, h, gx, gz):
+    """Dummy stress (Adami et al. 2012, hydrostatic term rho_f g.(x_d - x_f) on the normal
+    components; the shear components that the wall's reflection reverses are mirrored)."""
     n = pos.shape[0]
     for d in numba.prange(nf, n):
         s = 0.0
@@ -104,13 +104,14 @@ def extrapolate_wall_stress_3d(pos, rho, sig_m, nf, nbr, nnb, wall_id, h, gz):
         hyd = 0.0
         for k in range(nnb[d]):
             f = nbr[d, k]
+            rx = pos[d, 0] - pos[f, 0]
             rz = pos[d, 2] - pos[f, 2]
-            r = math.sqrt((pos[d, 0] - pos[f, 0]) ** 2 + (pos[d, 1] - pos[f, 1]) ** 2 + rz * rz)
+            r = math.sqrt(rx * rx + (pos[d, 1] - pos[f, 1]) ** 2 + rz * rz)
             wv = w3(r, h)
             s += wv
             for c in range(6):
                 acc[c] += sig_m[f, c] * wv
-            hyd += rho[f] * gz * rz * wv
+            hyd += rho[f] * (gx * rx + gz * rz) * wv
         if s > 0.0:
             w = wall_id[d]
             for c in range(3):
@@ -280,7 +281,7 @@ def update_stress_3d(nf, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law
 
 @numba.njit(**PARALLEL)
 def accelerations_3d(pos, vel, rho, mass, sig_m, art, c, nf, nbr, nnb, wall_id, h, w_dp, depth,
-                     alpha, beta, gz, any_art, acc, wall_push):
+                     alpha, beta, gx, gz, any_art, acc, wall_push):
     """acc[i]: the momentum equation for i < nf, mirror images included; wall_push[i]: the normal
     push per unit mass of the floor, left, right and front/back walls on i. Branch-free over the
     table (module docstring): the viscosity's approach test and the wall bookkeeping are products."""
@@ -289,7 +290,7 @@ def accelerations_3d(pos, vel, rho, mass, sig_m, art, c, nf, nbr, nnb, wall_id, 
     f_k = wendland3_gradient_factor(h)
     w_k = w3(0.0, h) / w_dp   # W / W(dp) = w_k t^4 (2q + 1)
     for i in numba.prange(nf):
-        a0 = 0.0
+        a0 = gx
         a1 = 0.0
         a2 = gz
         pf = 0.0

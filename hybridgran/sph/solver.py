@@ -48,6 +48,7 @@ RESORT_EVERY = 10          # neighbour-table builds between cell re-sorts
 SETTLE_KE_RATIO = 1e-7     # settled: KE below this fraction of the bed's potential energy
 SETTLE_RAMP = 0.5          # fraction of settle_time_s over which gravity is ramped up
 PARALLEL_MIN_PARTICLES = 6000   # granular particles from which the kernels run on every thread
+CROWDING_FACTOR = 4.0      # a neighbour row this many times the settled bed's: particles clumping
 AT_REST_MIN_TIME_S = 0.02  # no at-rest verdict before this (KE and released PE are both ~0 at t = 0)
 AT_REST_HOLD_S = 0.05      # ... and the criterion must hold this long (a slowly starting slide is not rest)
 
@@ -241,13 +242,32 @@ class Stepper:
         self.nl = NeighbourList(SUPPORT * setup.h, setup.scene.sph["neighbour_skin"] * SUPPORT * setup.h,
                                 mirror_depth=setup.scene.depth_m if setup.dim == 3 else 0.0)
         self.dt0 = None
+        self.typical_row = None   # median neighbour-row length of the first build
+        self.crowded = None       # (particle id, row length, position) of an over-full row, see _watch_crowding
 
     def neighbours(self, p, force=False):
         if force or self.nl.needs_rebuild(p.pos, p.nf):
             if self.nl.cell is not None and self.nl.n_builds % RESORT_EVERY == 0 and len(self.nl.cell) == len(p.pos):
                 p = reorder(p, np.argsort(self.nl.cell[:p.nf], kind="stable"))
             self.nl.build(p.pos, p.nf)
+            self._watch_crowding(p)
         return p
+
+    def _watch_crowding(self, p):
+        """Note a neighbour row CROWDING_FACTOR times fuller than the first build's median row (the
+        settled lattice's interior); :meth:`check` reports it with the step and the time.
+
+        A granular packing is at most 0.74 / 0.52 = 1.4 times denser than the loosest bed, so such a
+        row means particles have collapsed onto each other (the pairing instability of SPH, or a
+        pile-up on a wall): they no longer stand for a granular material, and every step would cost
+        the square of the clump (seen as a run that never finishes, its table grown to ~1 GB)."""
+        counts = self.nl.nnb[:p.nf]
+        if p.nf == 0:
+            return
+        if self.typical_row is None:
+            self.typical_row = max(float(np.median(counts)), 1.0)
+        i = int(np.argmax(counts))
+        self.crowded = (int(p.ids[i]), int(counts[i]), p.pos[i].copy()) if counts[i] > CROWDING_FACTOR * self.typical_row else None
 
     def guard(self, p):
         """The non-penetration guard of :func:`eq.kick_drift_2d` for the walls still present."""
@@ -279,25 +299,27 @@ class Stepper:
         return s.dt_factor * dt
 
     def step(self, p, dt, damping=0.0, gravity=None):
+        """One step; ``gravity`` (gx, gz) in m/s^2 in the x-z plane, default (0, -g) of the scene
+        (the settling ramp scales it; the slope-stability test tilts it)."""
         s = self.setup
-        g = s.gravity if gravity is None else gravity
+        gx, gz = (0.0, -s.gravity) if gravity is None else gravity
         p = self.neighbours(p)
         if s.dim == 3:
-            return self._step_3d(p, dt, damping, g)
+            return self._step_3d(p, dt, damping, gx, gz)
         nbr, nnb = self.nl.nbr, self.nl.nnb
         nf = p.nf
         eq.extrapolate_wall_velocity_2d(p.pos, p.vel, p.rho, nf, nbr, nnb, p.wall_id, eq.WALL_NORMALS, s.h, s.rho0)
         eq.velocity_gradient_2d(p.pos, p.vel, self.volumes(p), nf, nbr, nnb, s.h, p.grad)
         n_art = eq.update_stress_2d(nf, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
                                     s.law.arrays, s.qs, s.table, s.kin, s.eps_art)
-        eq.extrapolate_wall_stress_2d(p.pos, p.rho, p.sig_m, nf, nbr, nnb, s.h, 0.0, -g)
+        eq.extrapolate_wall_stress_2d(p.pos, p.rho, p.sig_m, nf, nbr, nnb, s.h, gx, gz)
         eq.accelerations_2d(p.pos, p.vel, p.rho, p.mass, p.sig_m, p.art, p.c, nf, nbr, nnb, p.wall_id, s.h,
-                            s.w_dp, s.alpha, s.beta, 0.0, -g, n_art > 0, p.acc, p.wall_push)
+                            s.w_dp, s.alpha, s.beta, gx, gz, n_art > 0, p.acc, p.wall_push)
         eq.kick_drift_2d(nf, dt, p.acc, p.vel, p.pos, p.rho, p.sig_m, p.wall_push, s.mu_wall, s.depth_drag,
                          damping, self.guard(p))
         return p
 
-    def _step_3d(self, p, dt, damping, g):
+    def _step_3d(self, p, dt, damping, gx, gz):
         s = self.setup
         nbr, nnb = self.nl.nbr, self.nl.nnb
         nf = p.nf
@@ -306,9 +328,9 @@ class Stepper:
         eq3.velocity_gradient_3d(p.pos, p.vel, self.volumes(p), nf, nbr, nnb, s.h, w, p.grad)
         n_art = eq3.update_stress_3d(nf, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
                                      s.law.arrays, s.qs, s.table, s.kin, s.eps_art)
-        eq3.extrapolate_wall_stress_3d(p.pos, p.rho, p.sig_m, nf, nbr, nnb, p.wall_id, s.h, -g)
+        eq3.extrapolate_wall_stress_3d(p.pos, p.rho, p.sig_m, nf, nbr, nnb, p.wall_id, s.h, gx, gz)
         eq3.accelerations_3d(p.pos, p.vel, p.rho, p.mass, p.sig_m, p.art, p.c, nf, nbr, nnb, p.wall_id, s.h,
-                             s.w_dp, w, s.alpha, s.beta, -g, n_art > 0, p.acc, p.wall_push)
+                             s.w_dp, w, s.alpha, s.beta, gx, gz, n_art > 0, p.acc, p.wall_push)
         eq3.kick_drift_3d(nf, dt, p.acc, p.vel, p.pos, p.wall_push, s.mu_wall, damping, self.guard(p))
         return p
 
@@ -336,6 +358,14 @@ class Stepper:
         if not math.isfinite(dt) or dt < DT_COLLAPSE * self.dt0:
             raise InstabilityError(f"{stage} step {step}, t = {t:.6g} s: time step collapsed to {dt:.3g} s "
                                    f"(first step {self.dt0:.3g} s); sound speed {p.c[:p.nf].max():.3g} m/s")
+        if self.crowded is not None:
+            pid, count, pos = self.crowded
+            raise InstabilityError(
+                f"{stage} step {step}, t = {t:.6g} s, dt = {dt:.3g} s: particles clumping: particle {pid} at x = "
+                f"{np.array2string(pos, precision=4)} m has {count} neighbours within the list radius, the settled "
+                f"bed's rows {self.typical_row:.0f} (more than {CROWDING_FACTOR:g} times: denser than any granular "
+                f"packing; the pairing instability). Lower sph.dt_factor (now {s.scene.sph['dt_factor']}) or raise "
+                f"sph.artificial_stress (now {s.scene.sph['artificial_stress']}).")
         lo_x, hi_x, lo_z, hi_z = s.bounds
         if all_sound(p.nf, p.pos, p.vel, p.sig_s, p.acc, lo_x, hi_x, lo_z, hi_z, s.u_max):
             return
@@ -459,7 +489,7 @@ class Run:
         ramp = SETTLE_RAMP * t_max
         while t < t_max:
             dt = self.stepper.time_step(p)
-            p = self.stepper.step(p, dt, damping, s.gravity * min(1.0, t / ramp) if ramp > 0 else None)
+            p = self.stepper.step(p, dt, damping, (0.0, -s.gravity * min(1.0, t / ramp)) if ramp > 0 else None)
             t += dt
             n += 1
             self.stepper.check(p, n, t, dt, stage="settling")
