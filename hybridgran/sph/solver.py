@@ -260,10 +260,10 @@ class Stepper:
         A granular packing is at most 0.74 / 0.52 = 1.4 times denser than the loosest bed, so such a
         row means particles have collapsed onto each other (the pairing instability of SPH, or a
         pile-up on a wall): they no longer stand for a granular material, and every step would cost
-        the square of the clump (seen as a run that never finishes, its table grown to ~1 GB)."""
-        counts = self.nl.nnb[:p.nf]
+        the square of the clump."""
         if p.nf == 0:
             return
+        counts = self.nl.nnb[:p.nf]
         if self.typical_row is None:
             self.typical_row = max(float(np.median(counts)), 1.0)
         i = int(np.argmax(counts))
