@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridgran.bench_runs import ERROR_KEYS
-from hybridgran.figures import pyplot
+from hybridgran.figures import pyplot, save_png
 
 LABELS = {"err_runout_rel": "runout (rel.)", "err_height_rel": "final height (rel.)",
           "err_angle_deg": "angle of repose (deg)", "err_profile_l2": "profile L2 / H0"}
@@ -13,12 +13,7 @@ CLASS_STYLE = {"stable": ("o", "tab:green"), "unstable-diagnosed": ("s", "tab:or
 
 
 def _save(fig, path):
-    from hybridgran.fileio import atomic_path
-
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    pyplot().close(fig)
-    return Path(path).name
+    return save_png(fig, path).name
 
 
 def _positive(v):

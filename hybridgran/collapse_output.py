@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from hybridgran.deposit import free_surface_profile, measure_deposit
-from hybridgran.figures import pyplot, render, stacked_panels
+from hybridgran.figures import pyplot, render, save_png, stacked_panels
 from hybridgran.fileio import atomic_path, write_csv, write_json
 
 PACKING_RANGE = (0.45, 0.65)       # colour scale of every packing-fraction map (SPH and DEM)
@@ -251,7 +251,7 @@ class CollapseRecorder:
             ax.set_title(f"t = {t:.3f} s", fontsize=9)
         axes[-1].set_xlabel("x (m)")
         fig.colorbar(sc, cax=cax, label="packing fraction")
-        return self._save(fig, "packing_maps.png")
+        return save_png(fig, self.out_dir / "packing_maps.png", dpi=120)
 
     def _plot_profiles(self):
         plt = pyplot()
@@ -272,14 +272,7 @@ class CollapseRecorder:
         ax.set_ylabel("height (mm)")
         ax.set_aspect("equal")
         ax.legend(fontsize=7, ncol=3)
-        return self._save(fig, "profiles.png", tight=True)  # equal aspect: crop the margins
-
-    def _save(self, fig, name, tight=False):
-        path = self.out_dir / name
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=120, bbox_inches="tight" if tight else None, format="png")
-        pyplot().close(fig)
-        return path
+        return save_png(fig, self.out_dir / "profiles.png", dpi=120, tight=True)  # equal aspect: crop the margins
 
     # --- checkpoints --------------------------------------------------------------------------
     def state(self):

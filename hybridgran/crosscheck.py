@@ -46,7 +46,7 @@ from hybridgran import __version__
 from hybridgran.collapse_output import PACKING_COLORMAP, PACKING_RANGE, CollapseGeometry, CollapseRecorder
 from hybridgran.dumps import iter_frames
 from hybridgran.errors import EngineError, InputError
-from hybridgran.figures import pyplot, stacked_panels
+from hybridgran.figures import pyplot, save_png, stacked_panels
 from hybridgran.fileio import atomic_path
 from hybridgran.materials import Materials, load_materials
 from hybridgran.scene import Scene, load_scene
@@ -481,11 +481,7 @@ def _plot_grids(out_dir, grids, pick, xc, zc, summary):
         ax.set_ylim(0, zc[-1])
     axes[-1].set_xlabel("x (m)")
     fig.colorbar(im, cax=cax, label="packing fraction (coarse-grained)")
-    path = Path(out_dir) / "packing_grid.png"
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    pyplot().close(fig)
-    return path
+    return save_png(fig, Path(out_dir) / "packing_grid.png", dpi=120)
 
 
 # ---- command line -------------------------------------------------------------------------------

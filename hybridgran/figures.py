@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridgran.fileio import atomic_path
+
 _JOBS = []  # the figure jobs of the current render(), inherited by its forked workers
 
 
@@ -43,6 +45,15 @@ def pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_png(fig, path, dpi=110, tight=False):
+    """Write ``fig`` to ``path`` as PNG atomically (no reader sees a half-written file), close it and
+    return the path; ``tight`` crops the margins (one extra draw)."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None, format="png")
+    pyplot().close(fig)
+    return Path(path)
 
 
 def stacked_panels(n, panel_height_in=1.6, width_in=7.0):
@@ -95,9 +106,7 @@ def _fig1(states, law, path):
             ax.set_zlim(-0.2 * span, 1.2 * max(span, np.nanmax(coef)))
         ax.set_title(f"A{k + 1}: DEM states and fitted law (loading)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def _fig2(states, law, path):
@@ -125,6 +134,4 @@ def _fig2(states, law, path):
         ax.set_ylabel("stress (Pa)")
         ax.legend(ncol=3, fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)

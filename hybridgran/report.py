@@ -33,7 +33,7 @@ from hybridgran.errors import InputError
 from hybridgran.experiments import (BALMFORTH_KERSWELL_2005, LAJEUNESSE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT,
                                     LUBE_2005_RUNOUT, PAPER_ANGLE_OF_REPOSE_DEG, PAPER_ANGLE_SOURCE,
                                     final_height_scaling, runout_scaling)
-from hybridgran.figures import pyplot
+from hybridgran.figures import pyplot, save_png
 from hybridgran.fileio import atomic_path, write_json
 
 ENGINES = ("sph", "lammps", "liggghts")
@@ -366,14 +366,6 @@ def report_warnings(runs):
 
 # ---------------------------------------------------------------- figures
 
-def _save(fig, path):
-    plt = pyplot()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return Path(path)
-
-
 def plot_profiles(runs, panels, path):
     plt = pyplot()
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), sharey=True, squeeze=False)
@@ -389,7 +381,7 @@ def plot_profiles(runs, panels, path):
         ax.legend(fontsize=7)
     axes[0, 0].set_ylabel("free-surface height h (mm)")
     fig.subplots_adjust(left=0.07, right=0.99, bottom=0.14, top=0.92, wspace=0.06)  # tight_layout is slow
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_scalings(runs, comparisons, path):
@@ -423,7 +415,7 @@ def plot_scalings(runs, comparisons, path):
     ax1.set_title("runout")
     ax2.set_title("final height")
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.13, top=0.92, wspace=0.25)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 # ---------------------------------------------------------------- HTML
