@@ -35,7 +35,7 @@ import traceback
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from hybridgran.bench_runs import ERROR_KEYS, RunResult, collect_result, deposit_errors, observed_order
+from hybridgran.bench_runs import ERROR_KEYS, REPEAT_STUDY, RunResult, collect_result, deposit_errors, observed_order
 from hybridgran.bench_stability import StabilityGrid
 from hybridgran.errors import InputError
 from hybridgran.fileio import write_json
@@ -49,6 +49,11 @@ ROW_FIELDS = ("solver", "study", "label", "resolution", "resolution_unit", "dt_f
               "is_default", "is_reference", "status", "reason")
 # What counts as "the same answer" for a skip (and the resolution of the benchmark's comparisons).
 TOLERANCE = {"err_runout_rel": 0.02, "err_height_rel": 0.02, "err_angle_deg": 1.0, "err_profile_l2": 0.01}
+
+# The reference's repeats start from the lattice displaced by up to +-REPEAT_DISORDER/2 spacings (a
+# perturbation far below any physical scale): how far they land from the reference is the spread
+# that round-off alone gives the deposit; errors below it are not resolved by the study.
+REPEAT_DISORDER = 1e-3
 
 # The resolution, time-step and stability sweeps run the 2-D form (side-wall drag): their coarse
 # spacings are wider than three particle layers across the 5 mm channel allow in quasi-3-D. The
@@ -72,6 +77,7 @@ class Suite:
     dt_factors: tuple = (0.6, 0.3)
     default_spacing: float = 1.23e-3
     default_dt_factor: float = 0.3
+    reference_repeats: int = 2                            # the finest SPH run again from perturbed starts
     throughput_settings: dict = field(default_factory=dict)
     throughput_steps: int = 100
     throughput_spacings: tuple = (1.23e-3,)
@@ -101,7 +107,7 @@ SUITES = {
         stability=StabilityGrid(dt_factors=(0.3, 3.0), spacings=(2.5e-3,), aspect_ratios=(2.0,), timeout_s=120),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.03, "physics.settle_time_s": 0.01},
         dem_settings={**TINY_DEM, "dem.t_end_s": 0.1}, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.2)),
-        dem_default=(1.5e-3, 0.2), case_timeout_s=180),
+        dem_default=(1.5e-3, 0.2), reference_repeats=1, case_timeout_s=180),
     "quick": Suite(
         "quick", "miniature paper bed (20 x 15 mm): 4 resolutions x 2 safety factors, throughput on the paper "
                  "scene, a small stability sweep, skips, post-processor memory, tiny DEM study and overhead",
@@ -258,9 +264,37 @@ def sph_convergence(ctx):
         rows.append(row)
     ctx.rows += rows
     orders = convergence_orders(rows, s.dt_factors, min(s.dt_factors))
-    return {"reference": ref.label, "reference_status": ref.status, "observed_order": orders,
+    spread = reference_spread(ctx, ref, {**s.sph_settings, "sph.spacing_m": ref_key[0], "sph.dt_factor": ref_key[1]},
+                              ref_key)
+    return {"reference": ref.label, "reference_status": ref.status, "observed_order": orders, **spread,
             "dem_reference": str(ctx.dem_reference) if ctx.dem_reference else None,
             "dem_reference_status": (dem.status if dem else "not given (--dem-reference DIR)")}
+
+
+def reference_spread(ctx, ref, settings, ref_key):
+    """Run the reference ``reference_repeats`` times from perturbed starts (seeds 1, 2, ...); rows of
+    study :data:`REPEAT_STUDY` with their errors against the reference, and the largest of each
+    error as ``reference_spread`` (round-off chaos: the floor under the study's errors)."""
+    from hybridgran.bench_runs import run_collapse_case
+
+    s = ctx.suite
+    rows = []
+    for seed in range(1, s.reference_repeats + 1):
+        label = f"{ref.label}_repeat{seed}"
+        ctx.say(f"SPH {label} (reference from a start perturbed by {REPEAT_DISORDER:g} spacings)")
+        res = run_collapse_case(label, s.scene, {**settings, "sph.initial_disorder": REPEAT_DISORDER, "sph.seed": seed},
+                                ctx.work / label, timeout_s=s.case_timeout_s)
+        row = make_row("sph", REPEAT_STUDY, res, ref_key[0], "m (particle spacing)", ref_key[1], seed=seed)
+        _fill_errors(row, *deposit_errors(res, ref))
+        _dem_errors(row, res, None, None)
+        rows.append(row)
+    ctx.rows += rows
+    spread = {}
+    for key in ERROR_KEYS:
+        values = [r[key] for r in rows if r[key] is not None]
+        spread[key] = max(values) if values and len(values) == len(rows) else None
+    return {"reference_repeats": len(rows), "reference_repeat_disorder": REPEAT_DISORDER,
+            "reference_spread": spread if rows else None}
 
 
 def convergence_orders(rows, dt_factors, ref_dt):

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.bench_runs import ERROR_KEYS
+from hybridgran.bench_runs import ERROR_KEYS, REPEAT_STUDY
 from hybridgran.figures import pyplot, save_png
 
 LABELS = {"err_runout_rel": "runout (rel.)", "err_height_rel": "final height (rel.)",
@@ -20,11 +20,20 @@ def _positive(v):
     return v is not None and np.isfinite(v) and v > 0
 
 
-def pareto(rows, solver, path, keys=ERROR_KEYS):
+def _spread_line(ax, spread, key):
+    """The reference's round-off spread as a shaded floor: errors below it are not resolved."""
+    value = (spread or {}).get(key)
+    if _positive(value):
+        ax.axhspan(ax.get_ylim()[0] if ax.get_yscale() == "log" else 0.0, value, color="0.85", zorder=0,
+                   label="spread of the reference (perturbed starts)")
+
+
+def pareto(rows, solver, path, keys=ERROR_KEYS, spread=None):
     """Each error measure against wall time, one marker per dt factor, the default starred, the Pareto
-    front drawn; the reference run (error 0) is listed in the title."""
+    front drawn, the reference's round-off spread shaded; the reference run (error 0) is listed in
+    the title."""
     plt = pyplot()
-    rows = [r for r in rows if r["solver"] == solver and r["wall_time_s"]]
+    rows = [r for r in rows if r["solver"] == solver and r["wall_time_s"] and r["study"] != REPEAT_STUDY]
     keys = [k for k in keys if any(_positive(r.get(k)) for r in rows)]
     if not keys:
         return None
@@ -50,6 +59,7 @@ def pareto(rows, solver, path, keys=ERROR_KEYS):
             ax.plot(*zip(*front), "k--", lw=0.8, label="Pareto front")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        _spread_line(ax, spread, key)
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel(f"error: {LABELS[key]}")
         ax.grid(True, which="both", alpha=0.3)
@@ -60,10 +70,11 @@ def pareto(rows, solver, path, keys=ERROR_KEYS):
     return _save(fig, path)
 
 
-def convergence(rows, orders, solver, path):
-    """Error against resolution (log-log) per measure with the observed order in the legend."""
+def convergence(rows, orders, solver, path, spread=None):
+    """Error against resolution (log-log) per measure with the observed order in the legend and the
+    reference's round-off spread shaded."""
     plt = pyplot()
-    rows = [r for r in rows if r["solver"] == solver and not r["is_reference"]]
+    rows = [r for r in rows if r["solver"] == solver and not r["is_reference"] and r["study"] != REPEAT_STUDY]
     keys = [k for k in ERROR_KEYS if any(_positive(r.get(k)) for r in rows)]
     if not keys:
         return None
@@ -78,6 +89,7 @@ def convergence(rows, orders, solver, path):
             ax.plot(x * 1e3, y, "o-", label=f"dt factor {dt:g}: order {p:.2f}" if p is not None else f"dt {dt:g}")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        _spread_line(ax, spread, key)
         ax.set_xlabel("resolution (mm)")
         ax.set_ylabel(f"error vs finest: {LABELS[key]}")
         ax.grid(True, which="both", alpha=0.3)
@@ -161,10 +173,12 @@ def write_figures(out_dir, data, stability_rows):
         if solver == "shearcell":
             LABELS.update({"err_tau_over_p_rel": "tau/P (rel.)", "err_A1_rel": "A1 (rel.)", "err_A3_rel": "A3 (rel.)",
                            "err_A4_rel": "A4 (rel.)"})
-        made.append(pareto(rows, solver, out_dir / f"pareto_{solver}.png", keys))
+        spread = (data.get("sph_convergence") or {}).get("reference_spread") if solver == "sph" else None
+        made.append(pareto(rows, solver, out_dir / f"pareto_{solver}.png", keys, spread))
     for section, solver in (("sph_convergence", "sph"), ("dem_convergence", "dem")):
-        orders = (data.get(section) or {}).get("observed_order", {})
-        made.append(convergence(rows, orders, solver, out_dir / f"convergence_{solver}.png"))
+        record = data.get(section) or {}
+        made.append(convergence(rows, record.get("observed_order", {}), solver, out_dir / f"convergence_{solver}.png",
+                                record.get("reference_spread")))
     made.append(throughput(data.get("throughput") or {}, out_dir / "throughput.png"))
     st = data.get("stability") or {}
     made.append(stability_map(stability_rows, st.get("default_dt_factor", 0.3), out_dir / "stability_map.png"))

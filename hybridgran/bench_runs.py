@@ -30,6 +30,7 @@ import numpy as np
 from hybridgran.fileio import read_csv, read_json
 
 ERROR_KEYS = ("err_runout_rel", "err_height_rel", "err_angle_deg", "err_profile_l2")
+REPEAT_STUDY = "reference repeat"   # bench rows of the finest run repeated from perturbed starts
 
 
 @dataclass

@@ -3,7 +3,7 @@ from pathlib import Path
 
 from hybridgran.fileio import atomic_path, write_csv
 
-RUN_EXTRAS = ("grain_diameter_m", "velocity_mps", "tau_over_p", "err_tau_over_p_rel", "lammps_time_s",
+RUN_EXTRAS = ("seed", "grain_diameter_m", "velocity_mps", "tau_over_p", "err_tau_over_p_rel", "lammps_time_s",
               "python_overhead_rel",
               *(f"err_A{k}_rel" for k in range(1, 7)))
 
@@ -105,7 +105,15 @@ def readme_table(data):
                 lines.append(f"| SPH default vs DEM: runout, height, angle, profile L2 | "
                              f"{_fmt(r['err_runout_rel_dem'], '.1%')}, {_fmt(r['err_height_rel_dem'], '.1%')}, "
                              f"{_fmt(r['err_angle_deg_dem'], '.1f', '°')}, {_fmt(r['err_profile_l2_dem'], '.3f')} | |")
-    orders = (data.get("sph_convergence") or {}).get("observed_order", {})
+    sc = data.get("sph_convergence") or {}
+    spread = sc.get("reference_spread")
+    if spread:
+        lines.append(f"| SPH finest run repeated {sc['reference_repeats']}x from starts perturbed by "
+                     f"{sc['reference_repeat_disorder']:g} spacings: largest change in runout, height, angle, "
+                     f"profile L2 (errors below it are round-off chaos) | "
+                     f"{_fmt(spread['err_runout_rel'], '.1%')}, {_fmt(spread['err_height_rel'], '.1%')}, "
+                     f"{_fmt(spread['err_angle_deg'], '.1f', '°')}, {_fmt(spread['err_profile_l2'], '.3f')} | |")
+    orders = sc.get("observed_order", {})
     for series, metrics in orders.items():
         p = metrics.get("err_profile_l2", {}).get("order")
         lines.append(f"| SPH observed order (profile L2, {series}) | {_fmt(p, '.2f')} | |")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hybridgran.bench import ROW_FIELDS, SECTIONS, SUITES, run_bench
-from hybridgran.bench_runs import ERROR_KEYS, RunResult, deposit_errors, non_finite_outputs, observed_order
+from hybridgran.bench_runs import ERROR_KEYS, REPEAT_STUDY, RunResult, deposit_errors, non_finite_outputs, observed_order
 from hybridgran.bench_stability import CLASSES, Case, classify, scaled_law, stability_margin
 from hybridgran.errors import InputError
 from hybridgran.fileio import read_csv, write_csv
@@ -217,6 +217,22 @@ def test_quick_rows_schema(quick):
                 assert row.get("error_reasons", {}).get(key), f"{row['label']}: {key} null without a reason"
             else:
                 assert math.isfinite(value) and value >= 0
+
+
+def test_quick_reference_repeats(quick):
+    _, out = quick
+    data = json.loads((out / "bench.json").read_text())
+    sc = data["sph_convergence"]
+    repeats = [r for r in data["rows"] if r["study"] == REPEAT_STUDY]
+    ref = next(r for r in data["rows"] if r["solver"] == "sph" and r["is_reference"])
+    assert sc["reference_repeats"] == len(repeats) >= 1
+    assert {r["seed"] for r in repeats} == set(range(1, len(repeats) + 1))
+    for r in repeats:
+        assert r["status"] == "ok" and r["resolution"] == ref["resolution"] and r["dt_factor"] == ref["dt_factor"]
+    # the spread is the largest error of the repeats against the reference, measure by measure
+    for key in ERROR_KEYS:
+        assert sc["reference_spread"][key] == max(r[key] for r in repeats)
+    assert "repeated" in (out / "README_table.md").read_text()
 
 
 def test_quick_sections_content(quick):
