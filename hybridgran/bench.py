@@ -76,7 +76,7 @@ class Suite:
     spacings: tuple = ()
     dt_factors: tuple = (0.6, 0.3)
     default_spacing: float = 1.23e-3
-    default_dt_factor: float = 0.3
+    default_dt_factor: float = 0.6
     reference_repeats: int = 2                            # the finest SPH run again from perturbed starts
     throughput_settings: dict = field(default_factory=dict)
     throughput_steps: int = 100
@@ -104,7 +104,7 @@ SUITES = {
         throughput_settings={**QUIET, **PLANE, "sph.spacing_m": 4e-3, "physics.settle_time_s": 0.005},
         throughput_steps=20,
         throughput_spacings=(4e-3,), memory_counts=(2000,), postprocess_frames=(3, 12), postprocess_atoms=100,
-        stability=StabilityGrid(dt_factors=(0.3, 3.0), spacings=(2.5e-3,), aspect_ratios=(2.0,), timeout_s=120),
+        stability=StabilityGrid(dt_factors=(0.6, 3.0), spacings=(2.5e-3,), aspect_ratios=(2.0,), timeout_s=120),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.03, "physics.settle_time_s": 0.01},
         dem_settings={**TINY_DEM, "dem.t_end_s": 0.1}, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.2)),
         dem_default=(1.5e-3, 0.2), reference_repeats=1, case_timeout_s=180),
@@ -115,7 +115,7 @@ SUITES = {
         spacings=(2.5e-3, 1.9e-3, 1.4e-3, 1.0e-3), dt_factors=(0.6, 0.3), default_spacing=1.4e-3,
         throughput_settings={**QUIET, "physics.settle_time_s": 0.01}, throughput_steps=100,
         throughput_spacings=(1.23e-3,), memory_counts=(20000,), postprocess_frames=(5, 50), postprocess_atoms=300,
-        stability=StabilityGrid(dt_factors=(0.3, 3.0, 30.0), spacings=(2.5e-3,), aspect_ratios=(0.5, 3.0),
+        stability=StabilityGrid(dt_factors=(0.6, 3.0, 30.0), spacings=(2.5e-3,), aspect_ratios=(0.5, 3.0),
                                 packings=(0.55,), stiffness=(4.0,), timeout_s=120),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.08, "physics.settle_time_s": 0.02},
         dem_settings=TINY_DEM, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.2e-3, 0.2)),
