@@ -37,6 +37,11 @@ SPH_FIELDS = {
     "sph.stop_at_rest": Field(bool, True, help="end the collapse once the deposit is at rest (false: run to t_end_s)"),
     "sph.density_filter_every": Field(int, 0, lo=0, hi=10**6, help="steps between Shepard filters of the "
                                       "bulk density (0: never)"),
+    "sph.sleep_speed_mps": Field(float, 0.0, lo=0.0, hi=1.0, help="collapse: particles slower than this (m/s) "
+                                 "for sleep_after_s, with no faster neighbour, sleep (left out of the step) until a "
+                                 "neighbour moves faster (0: never)"),
+    "sph.sleep_after_s": Field(float, 0.01, lo=0.0, lo_open=True, hi=10.0, help="time below sleep_speed_mps "
+                               "before a particle sleeps"),
     "sph.depth_layers": Field(int, 3, lo=1, hi=64, help="dimension 3: particle layers across the channel depth"),
     "sph.settle_damping_per_s": Field(float, 300.0, lo=0.0, hi=1e5, help="velocity relaxation while settling"),
 }

@@ -88,7 +88,7 @@ def test_corrected_velocity_gradient_is_exact_for_linear_fields():
     mass = rho * s * s
     nl = NeighbourList(SUPPORT * h, 0.2 * h).build(pos, n)
     grad = np.zeros((n, 4))
-    eq.velocity_gradient_2d(pos, vel, mass / rho, n, nl.nbr, nl.nnb, h, grad)
+    eq.velocity_gradient_2d(pos, vel, mass / rho, np.arange(n), nl.nbr, nl.nnb, h, grad)
     np.testing.assert_allclose(grad, np.tile(a.ravel(), (n, 1)), atol=1e-9)
 
 
@@ -117,7 +117,7 @@ def test_gradient_of_a_filament_falls_back_to_the_uncorrected_sum():
     rho = np.full(10, 1500.0)
     nl = NeighbourList(SUPPORT * h, 0.2 * h).build(pos, 10)
     grad = np.zeros((10, 4))
-    eq.velocity_gradient_2d(pos, vel, np.full(len(rho), s * s), 10, nl.nbr, nl.nnb, h, grad)
+    eq.velocity_gradient_2d(pos, vel, np.full(len(rho), s * s), np.arange(10), nl.nbr, nl.nnb, h, grad)
     assert np.all(np.isfinite(grad)) and np.abs(grad).max() < 1.0
 
 
@@ -143,13 +143,13 @@ def test_a_stress_free_particle_cannot_pass_through_the_floor():
     vel = np.array([[2.0, -1.0]])
     acc = np.array([[0.0, -9.81]])
     guard = np.array([0.0, 0.1, 0.25e-3, -np.inf, np.inf, 0.07])
-    eq.kick_drift_2d(n, 1e-3, acc, vel, pos, np.full(1, 1500.0), np.zeros((1, 4)), np.zeros((1, 3)),
+    eq.kick_drift_2d(np.arange(n), 1e-3, acc, vel, pos, np.full(1, 1500.0), np.zeros((1, 4)), np.zeros((1, 3)),
                      0.5, 0.0, 0.0, guard)
     assert pos[0, 1] == pytest.approx(0.25e-3) and vel[0, 1] == 0.0
     assert vel[0, 0] == pytest.approx(2.0 - 0.5 * (1.0 + 9.81e-3))  # Coulomb on the normal impulse
     pos = np.array([[0.2, 0.0004]])  # beyond the floor's end: falls
     vel = np.array([[0.0, -1.0]])
-    eq.kick_drift_2d(n, 1e-3, acc, vel, pos, np.full(1, 1500.0), np.zeros((1, 4)), np.zeros((1, 3)),
+    eq.kick_drift_2d(np.arange(n), 1e-3, acc, vel, pos, np.full(1, 1500.0), np.zeros((1, 4)), np.zeros((1, 3)),
                      0.5, 0.0, 0.0, guard)
     assert pos[0, 1] < 0.0
 

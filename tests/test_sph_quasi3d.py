@@ -64,7 +64,7 @@ def _accelerations(state, nl, h, depth, alpha, any_art):
     n = len(state["pos"])
     acc, push = np.empty((n, 3)), np.empty((n, 4))
     eq3.accelerations_3d(state["pos"], state["vel"], state["rho"], state["mass"], state["sig"], state["art"],
-                         state["c"], n, nl.nbr, nl.nnb, np.full(n, -1), h, 1e4,
+                         state["c"], np.arange(n), nl.nbr, nl.nnb, np.full(n, -1), h, 1e4,
                          depth, alpha, 0.0, 0.0, -9.81, any_art, acc, push)
     return acc, push
 
@@ -130,7 +130,7 @@ def _gradient(field):
     h = 1.3 * (s * s * sy) ** (1 / 3)
     nl = NeighbourList(SUPPORT * h, 0.1 * h, mirror_depth=depth).build(pos, n)
     grad = np.zeros((n, 9))
-    eq3.velocity_gradient_3d(pos, field(pos), np.full(n, s * s * sy), n, nl.nbr, nl.nnb, h, depth, grad)
+    eq3.velocity_gradient_3d(pos, field(pos), np.full(n, s * s * sy), np.arange(n), nl.nbr, nl.nnb, h, depth, grad)
     x, z = pos[:, 0], pos[:, 2]
     inner = (x > 3 * s) & (x < 9 * s) & (z > 3 * s) & (z < 9 * s)
     return grad, inner, pos

@@ -4,7 +4,9 @@ kernels over plain arrays; :mod:`hybridgran.sph.solver` chooses and calls them.
 Arrays hold the moving (granular) particles first, ``0 <= i < nf``, then the fixed wall (dummy)
 particles. Per particle: ``pos`` (N, 2), ``vel`` (N, 2), ``rho`` (N,) bulk density, ``mass`` (N,)
 per unit depth, ``sig_m`` (N, 4) the stress of the momentum equation (xx, yy, zz, zx; compressive
-positive), ``art`` (N, 3) the artificial stress (xx, zz, zx), ``c`` (N,) sound speed.
+positive), ``art`` (N, 3) the artificial stress (xx, zz, zx), ``c`` (N,) sound speed. The
+per-particle kernels of a step run over ``active``, the indices of the granular particles awake
+(all of them unless settled ones sleep: :mod:`hybridgran.sph.sleep`).
 
 Equations (Monaghan 2005, Rep. Prog. Phys. 68, 1703; Bui et al. 2008):
 
@@ -109,12 +111,13 @@ def extrapolate_wall_stress_2d(pos, rho, sig_m, nf, nbr, nnb, h, gx, gz):
 
 
 @numba.njit(**PARALLEL)
-def velocity_gradient_2d(pos, vel, vol, nf, nbr, nnb, h, grad):
-    """Corrected velocity gradient grad[i] = (dux/dx, dux/dz, duz/dx, duz/dz) of particles i < nf
+def velocity_gradient_2d(pos, vel, vol, active, nbr, nnb, h, grad):
+    """Corrected velocity gradient grad[i] = (dux/dx, dux/dz, duz/dx, duz/dz) of the particles in ``active``
     (branch-free over the table, as :mod:`hybridgran.sph.equations3d` explains)."""
     inv_h = 1.0 / h
     f_k = wendland2_gradient_factor(h)
-    for i in numba.prange(nf):
+    for k_act in numba.prange(active.shape[0]):
+        i = active[k_act]
         gxx = 0.0
         gxz = 0.0
         gzx = 0.0
@@ -163,14 +166,15 @@ def velocity_gradient_2d(pos, vel, vol, nf, nbr, nnb, h, grad):
 
 
 @numba.njit(**PARALLEL)
-def update_stress_2d(nf, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
+def update_stress_2d(active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
     """Per particle: sigma_s, strain, e_acc and rho by one step (see :mod:`constitutive`, which also
     applies the (phi/phi_c)^n contact loss), then the momentum stress sigma_m = sigma_s [+ sigma_d
     when ``kin`` is not None], the
     artificial stress and the sound speed. ``kin=None`` compiles a kernel without kinetic theory.
     Returns the number of particles with a tensile principal stress (artificial stress on)."""
     n_art = 0
-    for i in numba.prange(nf):
+    for k_act in numba.prange(active.shape[0]):
+        i = active[k_act]
         lxx = grad[i, 0]
         lxz = grad[i, 1]
         lzx = grad[i, 2]
@@ -218,9 +222,9 @@ def update_stress_2d(nf, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law
 
 
 @numba.njit(**PARALLEL)
-def accelerations_2d(pos, vel, rho, mass, sig_m, art, c, nf, nbr, nnb, wall_id, h, w_dp,
+def accelerations_2d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_id, h, w_dp,
                      alpha, beta, gx, gz, any_art, acc, wall_push):
-    """acc[i]: the momentum equation for i < nf; wall_push[i, w]: the wall-normal force per unit
+    """acc[i]: the momentum equation for the particles in ``active``; wall_push[i, w]: the wall-normal force per unit
     mass the dummies of wall w exert on i (positive = pushing into the granular domain).
     ``any_art`` False skips the artificial-stress term (no particle is in tension). Branch-free
     over the table, as :mod:`hybridgran.sph.equations3d` explains."""
@@ -228,7 +232,8 @@ def accelerations_2d(pos, vel, rho, mass, sig_m, art, c, nf, nbr, nnb, wall_id, 
     inv_h = 1.0 / h
     f_k = wendland2_gradient_factor(h)
     w_k = w2(0.0, h) / w_dp   # W / W(dp) = w_k t^4 (2q + 1)
-    for i in numba.prange(nf):
+    for k_act in numba.prange(active.shape[0]):
+        i = active[k_act]
         ax = gx
         az = gz
         pf = 0.0
@@ -289,7 +294,7 @@ def _coulomb(u, impulse):
 
 
 @numba.njit(**PARALLEL)
-def kick_drift_2d(nf, dt, acc, vel, pos, rho, sig_m, wall_push, mu_wall, depth, damping, guard):
+def kick_drift_2d(active, dt, acc, vel, pos, rho, sig_m, wall_push, mu_wall, depth, damping, guard):
     """Symplectic Euler: u += dt a, then the Coulomb friction impulses, then x += dt u.
 
     Friction is applied as an impulse (Moreau 1988 style) that can bring a particle to rest but not
@@ -309,7 +314,8 @@ def kick_drift_2d(nf, dt, acc, vel, pos, rho, sig_m, wall_push, mu_wall, depth, 
     friction acts on the normal impulse."""
     decay = math.exp(-damping * dt)
     fx_lo, fx_hi, z_min, x_min, x_max, top = guard[0], guard[1], guard[2], guard[3], guard[4], guard[5]
-    for i in numba.prange(nf):
+    for k_act in numba.prange(active.shape[0]):
+        i = active[k_act]
         ux = (vel[i, 0] + dt * acc[i, 0]) * decay
         uz = (vel[i, 1] + dt * acc[i, 1]) * decay
         if depth > 0.0:

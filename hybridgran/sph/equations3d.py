@@ -140,13 +140,14 @@ def min_eig_sym3(a00, a11, a22, a01, a12, a20):
 
 
 @numba.njit(**PARALLEL)
-def velocity_gradient_3d(pos, vel, vol, nf, nbr, nnb, h, depth, grad):
-    """Corrected velocity gradient grad[i] = du_a/dx_b (row by row) of particles i < nf, mirror
+def velocity_gradient_3d(pos, vel, vol, active, nbr, nnb, h, depth, grad):
+    """Corrected velocity gradient grad[i] = du_a/dx_b (row by row) of the particles in ``active``, mirror
     images included. Branch-free over the table (module docstring); M = -sum V r x grad W is
     symmetric (grad W is along r)."""
     inv_h = 1.0 / h
     f_k = wendland3_gradient_factor(h)
-    for i in numba.prange(nf):
+    for k_act in numba.prange(active.shape[0]):
+        i = active[k_act]
         g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
         m00 = m11 = m22 = m01 = m12 = m20 = 0.0
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
@@ -237,12 +238,13 @@ def strain_rate_sq_3d(grad, i):
 
 
 @numba.njit(**PARALLEL)
-def update_stress_3d(nf, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
+def update_stress_3d(active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
     """As :func:`hybridgran.sph.equations2d.update_stress_2d` for the quasi-3-D arrays; the
     artificial stress from the in-plane (x-z) principal stresses. Returns the number of particles
     with the artificial stress on."""
     n_art = 0
-    for i in numba.prange(nf):
+    for k_act in numba.prange(active.shape[0]):
+        i = active[k_act]
         c2 = quasi_static_update_3d(i, grad, dt, sig_s, strain, e_acc, rho, law, qs, table)
         c[i] = math.sqrt(c2)
         for k in range(6):
@@ -280,16 +282,17 @@ def update_stress_3d(nf, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law
 
 
 @numba.njit(**PARALLEL)
-def accelerations_3d(pos, vel, rho, mass, sig_m, art, c, nf, nbr, nnb, wall_id, h, w_dp, depth,
+def accelerations_3d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_id, h, w_dp, depth,
                      alpha, beta, gx, gz, any_art, acc, wall_push):
-    """acc[i]: the momentum equation for i < nf, mirror images included; wall_push[i]: the normal
+    """acc[i]: the momentum equation for the particles in ``active``, mirror images included; wall_push[i]: the normal
     push per unit mass of the floor, left, right and front/back walls on i. Branch-free over the
     table (module docstring): the viscosity's approach test and the wall bookkeeping are products."""
     eta2 = 0.01 * h * h
     inv_h = 1.0 / h
     f_k = wendland3_gradient_factor(h)
     w_k = w3(0.0, h) / w_dp   # W / W(dp) = w_k t^4 (2q + 1)
-    for i in numba.prange(nf):
+    for k_act in numba.prange(active.shape[0]):
+        i = active[k_act]
         a0 = gx
         a1 = 0.0
         a2 = gz
@@ -376,7 +379,7 @@ def _coulomb2(u, v, impulse):
 
 
 @numba.njit(**PARALLEL)
-def kick_drift_3d(nf, dt, acc, vel, pos, wall_push, mu_wall, damping, guard):
+def kick_drift_3d(active, dt, acc, vel, pos, wall_push, mu_wall, damping, guard):
     """Symplectic Euler with Coulomb wall impulses (see :func:`equations2d.kick_drift_2d`): the
     floor's on (u_x, u_y), the side walls' on (u_y, u_z), the front/back walls' on (u_x, u_z).
 
@@ -385,7 +388,8 @@ def kick_drift_3d(nf, dt, acc, vel, pos, wall_push, mu_wall, damping, guard):
     decay = math.exp(-damping * dt)
     fx_lo, fx_hi, z_min, x_min, x_max, top = guard[0], guard[1], guard[2], guard[3], guard[4], guard[5]
     y_min, y_max = guard[6], guard[7]
-    for i in numba.prange(nf):
+    for k_act in numba.prange(active.shape[0]):
+        i = active[k_act]
         ux = (vel[i, 0] + dt * acc[i, 0]) * decay
         uy = (vel[i, 1] + dt * acc[i, 1]) * decay
         uz = (vel[i, 2] + dt * acc[i, 2]) * decay

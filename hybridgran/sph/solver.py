@@ -36,6 +36,7 @@ from hybridgran.sph import equations3d as eq3
 from hybridgran.sph.checks import all_sound, first_bad, step_limits
 from hybridgran.sph.constitutive import Kinetic, QuasiStatic, elastic_moduli_table
 from hybridgran.sph.neighbours import NeighbourList
+from hybridgran.sph.sleep import awake_indices, update_sleep
 from hybridgran.sph.smoothing import SUPPORT, w2, w3
 from hybridgran.sph.walls import WALL_NAMES, extrude_over_depth, floor_span, n_layers, wall_particles
 
@@ -110,9 +111,12 @@ class Particles:
     grad: np.ndarray = field(default=None)
     acc: np.ndarray = field(default=None)
     wall_push: np.ndarray = field(default=None)
+    quiet: np.ndarray = field(default=None)      # steps in a row below the sleep speed (sleep.py)
 
     def __post_init__(self):
         nf = self.nf
+        if self.quiet is None:
+            self.quiet = np.zeros(nf, np.int64)
         if self.grad is None:
             self.grad = np.zeros((nf, 4))
         if self.acc is None:
@@ -121,7 +125,7 @@ class Particles:
             self.wall_push = np.zeros((nf, 3))
 
     ALL = ("pos", "vel", "rho", "mass", "sig_m", "art", "c", "wall_id")
-    MOVING = ("sig_s", "strain", "e_acc", "ids", "grad", "acc", "wall_push")
+    MOVING = ("sig_s", "strain", "e_acc", "ids", "grad", "acc", "wall_push", "quiet")
 
     def arrays(self):
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "nf"}
@@ -244,11 +248,36 @@ class Stepper:
         self.dt0 = None
         self.typical_row = None   # median neighbour-row length of the first build
         self.crowded = None       # (particle id, row length, position) of an over-full row, see _watch_crowding
+        self.sleep = None         # (v_s m/s, n_quiet steps) once settled particles may sleep
+        self._active = None       # indices of the particles awake, rebuilt when that set changes
+        self._asleep_in_tension = False
+
+    def enable_sleep(self, speed_mps, n_quiet):
+        """From now on particles slower than ``speed_mps`` for ``n_quiet`` steps sleep (sleep.py)."""
+        self.sleep = (float(speed_mps), int(n_quiet))
+        self._active = None
+
+    def active(self, p):
+        """Indices of the granular particles the step integrates (all of them without sleep)."""
+        if self._active is None or (self.sleep is None and len(self._active) != p.nf):
+            if self.sleep is None:
+                self._active = np.arange(p.nf, dtype=np.int64)
+            else:
+                self._active = awake_indices(p.quiet, self.sleep[1])
+                asleep = p.quiet >= self.sleep[1]
+                self._asleep_in_tension = bool(np.any(p.art[:p.nf][asleep]))
+        return self._active
+
+    def _update_sleep(self, p):
+        if self.sleep is not None and update_sleep(p.nf, p.vel, p.grad, p.acc, self.nl.nbr, self.nl.nnb, p.quiet,
+                                                   self.sleep[1], self.sleep[0]):
+            self._active = None
 
     def neighbours(self, p, force=False):
         if force or self.nl.needs_rebuild(p.pos, p.nf):
             if self.nl.cell is not None and self.nl.n_builds % RESORT_EVERY == 0 and len(self.nl.cell) == len(p.pos):
                 p = reorder(p, np.argsort(self.nl.cell[:p.nf], kind="stable"))
+                self._active = None
             self.nl.build(p.pos, p.nf)
             self._watch_crowding(p)
         return p
@@ -308,15 +337,17 @@ class Stepper:
             return self._step_3d(p, dt, damping, gx, gz)
         nbr, nnb = self.nl.nbr, self.nl.nnb
         nf = p.nf
+        act = self.active(p)
         eq.extrapolate_wall_velocity_2d(p.pos, p.vel, p.rho, nf, nbr, nnb, p.wall_id, eq.WALL_NORMALS, s.h, s.rho0)
-        eq.velocity_gradient_2d(p.pos, p.vel, self.volumes(p), nf, nbr, nnb, s.h, p.grad)
-        n_art = eq.update_stress_2d(nf, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
+        eq.velocity_gradient_2d(p.pos, p.vel, self.volumes(p), act, nbr, nnb, s.h, p.grad)
+        n_art = eq.update_stress_2d(act, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
                                     s.law.arrays, s.qs, s.table, s.kin, s.eps_art)
         eq.extrapolate_wall_stress_2d(p.pos, p.rho, p.sig_m, nf, nbr, nnb, s.h, gx, gz)
-        eq.accelerations_2d(p.pos, p.vel, p.rho, p.mass, p.sig_m, p.art, p.c, nf, nbr, nnb, p.wall_id, s.h,
-                            s.w_dp, s.alpha, s.beta, gx, gz, n_art > 0, p.acc, p.wall_push)
-        eq.kick_drift_2d(nf, dt, p.acc, p.vel, p.pos, p.rho, p.sig_m, p.wall_push, s.mu_wall, s.depth_drag,
+        eq.accelerations_2d(p.pos, p.vel, p.rho, p.mass, p.sig_m, p.art, p.c, act, nbr, nnb, p.wall_id, s.h,
+                            s.w_dp, s.alpha, s.beta, gx, gz, n_art > 0 or self._asleep_in_tension, p.acc, p.wall_push)
+        eq.kick_drift_2d(act, dt, p.acc, p.vel, p.pos, p.rho, p.sig_m, p.wall_push, s.mu_wall, s.depth_drag,
                          damping, self.guard(p))
+        self._update_sleep(p)
         return p
 
     def _step_3d(self, p, dt, damping, gx, gz):
@@ -324,14 +355,17 @@ class Stepper:
         nbr, nnb = self.nl.nbr, self.nl.nnb
         nf = p.nf
         w = s.scene.depth_m
+        act = self.active(p)
         eq3.extrapolate_wall_velocity_3d(p.pos, p.vel, p.rho, nf, nbr, nnb, p.wall_id, eq3.WALL_NORMALS, s.h, s.rho0)
-        eq3.velocity_gradient_3d(p.pos, p.vel, self.volumes(p), nf, nbr, nnb, s.h, w, p.grad)
-        n_art = eq3.update_stress_3d(nf, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
+        eq3.velocity_gradient_3d(p.pos, p.vel, self.volumes(p), act, nbr, nnb, s.h, w, p.grad)
+        n_art = eq3.update_stress_3d(act, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
                                      s.law.arrays, s.qs, s.table, s.kin, s.eps_art)
         eq3.extrapolate_wall_stress_3d(p.pos, p.rho, p.sig_m, nf, nbr, nnb, p.wall_id, s.h, gx, gz)
-        eq3.accelerations_3d(p.pos, p.vel, p.rho, p.mass, p.sig_m, p.art, p.c, nf, nbr, nnb, p.wall_id, s.h,
-                             s.w_dp, w, s.alpha, s.beta, gx, gz, n_art > 0, p.acc, p.wall_push)
-        eq3.kick_drift_3d(nf, dt, p.acc, p.vel, p.pos, p.wall_push, s.mu_wall, damping, self.guard(p))
+        eq3.accelerations_3d(p.pos, p.vel, p.rho, p.mass, p.sig_m, p.art, p.c, act, nbr, nnb, p.wall_id, s.h,
+                             s.w_dp, w, s.alpha, s.beta, gx, gz, n_art > 0 or self._asleep_in_tension, p.acc,
+                             p.wall_push)
+        eq3.kick_drift_3d(act, dt, p.acc, p.vel, p.pos, p.wall_push, s.mu_wall, damping, self.guard(p))
+        self._update_sleep(p)
         return p
 
     def volumes(self, p):
@@ -514,6 +548,9 @@ class Run:
         self.stop_at_rest = sp["stop_at_rest"]
         filter_every = sp["density_filter_every"]
         depth = self.setup.mass_depth
+        if sp["sleep_speed_mps"] > 0:
+            dt = self.stepper.time_step(self.p)
+            self.stepper.enable_sleep(sp["sleep_speed_mps"], max(2, math.ceil(sp["sleep_after_s"] / dt)))
         bar = self._bar(t_end)
         start = time.perf_counter()
         try:
@@ -585,6 +622,8 @@ class Run:
             out["strain"] = stress6(p.strain[order])
         if "shear_strain" in self.fields:
             out["point_data"]["accumulated_shear_strain"] = p.e_acc[order]
+        if self.stepper.sleep is not None:
+            out["point_data"]["asleep"] = (p.quiet[order] >= self.stepper.sleep[1]).astype(np.float64)
         return out
 
     def output(self):
@@ -620,6 +659,8 @@ class Run:
                            "front_back_walls": "mirror boundaries with wall friction" if s.dim == 3 else
                            ("Coulomb drag term" if s.depth_drag > 0 else "none (wide channel)")},
             "dt_factor": sc.sph["dt_factor"],
+            "asleep_at_end": (int(np.count_nonzero(self.p.quiet >= self.stepper.sleep[1]))
+                              if self.stepper.sleep is not None and self.p is not None else 0),
             "scene_values": sc.as_dict(),
         }
 

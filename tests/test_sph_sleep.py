@@ -1,0 +1,103 @@
+"""Settled particles put to sleep (hybridgran.sph.sleep): who sleeps, who wakes, and that a
+sleeping bed still carries its neighbours."""
+import numpy as np
+import pytest
+
+from hybridgran.scene import load_scene
+from hybridgran.sph.neighbours import NeighbourList
+from hybridgran.sph.sleep import awake_indices, update_sleep
+from hybridgran.sph.solver import Run
+
+S = 1e-3
+
+
+def row_of(n, fast=()):
+    pos = np.column_stack([(np.arange(n) + 0.5) * S, np.full(n, 0.5 * S)])
+    vel = np.zeros((n, 2))
+    for i in fast:
+        vel[i, 0] = 0.01
+    nl = NeighbourList(2.5 * S, 0.0).build(pos, n)   # neighbours: up to 2 spacings away
+    return pos, vel, nl
+
+
+def steps(vel, nl, quiet, n_quiet, k):
+    n = len(vel)
+    changes = 0
+    for _ in range(k):
+        changes += update_sleep(n, vel, np.ones((n, 4)), np.ones((n, 2)), nl.nbr, nl.nnb, quiet, n_quiet, 1e-3)
+    return changes
+
+
+def test_quiet_particles_sleep_after_n_quiet_steps_but_not_beside_a_fast_one():
+    n = 12
+    pos, vel, nl = row_of(n, fast=[0])
+    vel[6, 0] = 5e-4                                     # slow: sleeps all the same
+    quiet = np.zeros(n, np.int64)
+    assert steps(vel, nl, quiet, 5, 4) == 0 and len(awake_indices(quiet, 5)) == n
+    steps(vel, nl, quiet, 5, 1)
+    asleep = quiet >= 5
+    # particle 0 is fast, 1 and 2 are within two spacings of it: awake; the rest sleep
+    assert not asleep[:3].any() and asleep[3:].all()
+    assert vel[6, 0] == 0.0                              # a sleeper's velocity is zeroed
+    np.testing.assert_array_equal(awake_indices(quiet, 5), [0, 1, 2])
+
+
+def test_a_sleeper_wakes_when_a_neighbour_moves():
+    n = 12
+    pos, vel, nl = row_of(n)
+    quiet = np.full(n, 5, np.int64)                      # all asleep
+    vel[8, 0] = 0.02                                     # 8 is kicked (by an awake neighbour's push)
+    quiet[8] = 0
+    assert steps(vel, nl, quiet, 5, 1) == 4              # 6, 7, 9, 10 wake
+    np.testing.assert_array_equal(awake_indices(quiet, 5), [6, 7, 8, 9, 10])
+
+
+BED = {"physics.dimension": 2, "column.width_m": 0.05, "column.height_m": 0.04, "sph.spacing_m": 0.0025,
+       "physics.side_wall_friction": False, "walls.remove": [], "physics.settle_time_s": 0.06,
+       "sph.t_end_s": 0.03, "sph.stop_at_rest": False,
+       "sph.sleep_speed_mps": 1e-3, "sph.sleep_after_s": 0.005, "output.vtu": False, "output.figures": False}
+
+
+@pytest.fixture(scope="module")
+def sleeping_bed():
+    run = Run(load_scene("one-sided", BED), progress=False)
+    run.settle()
+    z0 = run.p.pos[:run.p.nf, 1][np.argsort(run.p.ids)].copy()
+    run.collapse()
+    return run, z0
+
+
+def test_a_bed_at_rest_in_its_box_falls_asleep_and_stays_put(sleeping_bed):
+    run, z0 = sleeping_bed
+    p = run.p
+    order = np.argsort(p.ids)
+    assert run.summary()["asleep_at_end"] == p.nf
+    assert len(run.stepper.active(p)) == 0
+    assert np.all(p.vel[:p.nf] == 0.0)
+    np.testing.assert_allclose(p.pos[:p.nf, 1][order], z0, atol=0.01 * run.setup.spacing)
+    # the frozen stress still carries the weight above (as test_sph_solver's bed: 15 %, 3 spacings in)
+    s = run.setup.spacing
+    x, z = p.pos[:p.nf, 0], p.pos[:p.nf, 1]
+    top = z.max() + 0.5 * s
+    sel = (x > 3 * s) & (x < run.scene.lattice[0] * s - 3 * s) & (z > 3 * s) & (z < top - 3 * s)
+    ref = p.rho[:p.nf].mean() * run.setup.gravity * (top - z)
+    assert sel.sum() > 10
+    assert np.max(np.abs(p.sig_s[:p.nf, 2] - ref)[sel] / ref[sel]) < 0.15
+
+
+COLLAPSE = {"physics.dimension": 2, "sph.spacing_m": 0.004, "sph.t_end_s": 0.6, "physics.side_wall_friction": False,
+            "output.vtu": False, "output.figures": False}
+
+
+def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path):
+    """The skip's contract at the coarse paper bed: the same deposit within one spacing, most of it
+    asleep at the end (the one-sided column wakes from t = 0, all awake, as the solver starts it)."""
+    from hybridgran.sph.solver import run_collapse
+
+    off = run_collapse(load_scene("one-sided", COLLAPSE), out_dir=tmp_path / "off", progress=False)
+    on = run_collapse(load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 3e-3}), out_dir=tmp_path / "on",
+                      progress=False)
+    assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > 0.5 * on["n_particles"]
+    assert abs(on["runout_m"] - off["runout_m"]) <= 0.004 + 1e-12
+    assert abs(on["final_height_m"] - off["final_height_m"]) <= 0.004 + 1e-12
+    assert on["at_rest"]
