@@ -137,7 +137,7 @@ SUITES = {
         dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.5e-3, 0.1), (1.2e-3, 0.2), (1.0e-3, 0.2)),
         dem_default=(1.0e-3, 0.2),
         shear_grid=({"velocity_mps": 0.001}, {"velocity_mps": 0.003}, {"velocity_mps": 0.01},
-                    {"velocity_mps": 0.01, "natoms": 750}, {"velocity_mps": 0.01, "natoms": 3000}),
+                    {"velocity_mps": 0.01, "natoms": 3000}, {"velocity_mps": 0.01, "natoms": 6000}),
         peer=True, case_timeout_s=3600),
 }
 

@@ -105,6 +105,14 @@ def readme_table(data):
                 lines.append(f"| SPH default vs DEM: runout, height, angle, profile L2 | "
                              f"{_fmt(r['err_runout_rel_dem'], '.1%')}, {_fmt(r['err_height_rel_dem'], '.1%')}, "
                              f"{_fmt(r['err_angle_deg_dem'], '.1f', '°')}, {_fmt(r['err_profile_l2_dem'], '.3f')} | |")
+    refs = (data.get("shear_convergence") or {}).get("references") or {}
+    for r in rows:
+        if r["solver"] == "shearcell" and not r["is_reference"] and r["status"] == "ok":
+            study = r["study"].replace("shear cell ", "")
+            lines.append(f"| shear cell, {study}: {r['label']} against {refs.get(study, 'the reference')}: change in "
+                         f"tau/P, A1, A4 (wall time) | {_fmt(r.get('err_tau_over_p_rel'), '.1%')}, "
+                         f"{_fmt(r.get('err_A1_rel'), '.1%')}, {_fmt(r.get('err_A4_rel'), '.1%')} "
+                         f"({_fmt(r['wall_time_s'], '.0f', ' s')}) | |")
     sc = data.get("sph_convergence") or {}
     spread = sc.get("reference_spread")
     if spread:

@@ -23,8 +23,10 @@ def row_of(n, fast=()):
 def steps(vel, nl, quiet, n_quiet, k):
     n = len(vel)
     changes = 0
+    near = np.zeros(n, np.uint8)
     for _ in range(k):
-        changes += update_sleep(n, vel, np.ones((n, 4)), np.ones((n, 2)), nl.nbr, nl.nnb, quiet, n_quiet, 1e-3)
+        changes += update_sleep(n, vel, np.ones((n, 4)), np.ones((n, 2)), nl.nbr, nl.nnb, awake_indices(quiet, n_quiet),
+                                quiet, n_quiet, 1e-3, near)[0]
     return changes
 
 
@@ -101,3 +103,16 @@ def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path):
     assert abs(on["runout_m"] - off["runout_m"]) <= 0.004 + 1e-12
     assert abs(on["final_height_m"] - off["final_height_m"]) <= 0.004 + 1e-12
     assert on["at_rest"]
+
+
+def test_the_table_gives_rows_to_the_sleepers_an_awake_particle_lists_and_no_others():
+    n = 12
+    pos = np.column_stack([(np.arange(n) + 0.5) * S, np.full(n, 0.5 * S)])
+    asleep = np.ones(n, np.uint8)
+    asleep[:3] = 0                                        # 0, 1, 2 awake
+    full = NeighbourList(2.5 * S, 0.0).build(pos, n)
+    nl = NeighbourList(2.5 * S, 0.0).build(pos, n, asleep)
+    np.testing.assert_array_equal(nl.nnb[:5], full.nnb[:5])   # 3 and 4 are within 2 spacings of 2
+    assert np.all(nl.nnb[5:] == 0)
+    for i in range(5):
+        assert set(nl.nbr[i, :nl.nnb[i]]) == set(full.nbr[i, :full.nnb[i]])

@@ -4,7 +4,7 @@ Points are binned into square cells of side ``r_list = support + skin`` by a cou
 particle's neighbours are then found in the 3 x 3 surrounding cells. The table ``nbr[i, :nnb[i]]``
 holds them; like jax-md's neighbour lists it reports overflow (a count larger than the capacity)
 instead of failing, and the Python side enlarges the table and rebuilds. The list stays valid until
-some particle has moved more than skin/2 since it was built.
+the two largest displacements since the build add up to the skin (:func:`approach_bound`).
 
 Rows of wall (dummy) points, i >= n_moving, hold only moving neighbours: dummies only need the
 fluid around them (for the extrapolation of Adami et al. 2012), never each other.
@@ -54,86 +54,116 @@ def bin_points_2d(pos, cell_size, lo_x, lo_z, ncx, ncz):
     return cell, start, order
 
 
-@numba.njit(**PARALLEL)
-def fill_neighbours_2d(pos, n_moving, cell, start, order, ncx, ncz, r_list, nbr, nnb):
-    """Fill nbr (N, capacity) and nnb (N,); returns the largest neighbour count (> capacity: overflow)."""
-    n = pos.shape[0]
+@numba.njit(**JIT)
+def _row_2d(i, pos, n_moving, cell, start, order, ncx, ncz, r2, nbr):
+    """Fill row i from the 3 x 3 cells around it; returns its length (may exceed the capacity)."""
     cap = nbr.shape[1]
-    r2 = r_list * r_list
-    for i in numba.prange(n):
-        c = cell[i]
-        cx = c % ncx
-        cz = c // ncx
-        k = 0
-        for dz in range(-1, 2):
-            z = cz + dz
-            if z < 0 or z >= ncz:
+    c = cell[i]
+    cx = c % ncx
+    cz = c // ncx
+    k = 0
+    for dz in range(-1, 2):
+        z = cz + dz
+        if z < 0 or z >= ncz:
+            continue
+        for dx in range(-1, 2):
+            x = cx + dx
+            if x < 0 or x >= ncx:
                 continue
-            for dx in range(-1, 2):
-                x = cx + dx
-                if x < 0 or x >= ncx:
+            cc = x + ncx * z
+            for s in range(start[cc], start[cc + 1]):
+                j = order[s]
+                if j == i or (i >= n_moving and j >= n_moving):
                     continue
-                cc = x + ncx * z
-                for s in range(start[cc], start[cc + 1]):
-                    j = order[s]
-                    if j == i or (i >= n_moving and j >= n_moving):
-                        continue
-                    ddx = pos[i, 0] - pos[j, 0]
-                    ddz = pos[i, 1] - pos[j, 1]
-                    if ddx * ddx + ddz * ddz < r2:
+                ddx = pos[i, 0] - pos[j, 0]
+                ddz = pos[i, 1] - pos[j, 1]
+                if ddx * ddx + ddz * ddz < r2:
+                    if k < cap:
+                        nbr[i, k] = j
+                    k += 1
+    return k
+
+
+@numba.njit(**JIT)
+def _row_mirrored(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr):
+    """As :func:`_row_2d` for (N, 3) points between the mirror planes; entries encode the image."""
+    cap = nbr.shape[1]
+    c = cell[i]
+    cx = c % ncx
+    cz = c // ncx
+    k = 0
+    moving = i < n_moving
+    for dz in range(-1, 2):
+        z = cz + dz
+        if z < 0 or z >= ncz:
+            continue
+        for dx in range(-1, 2):
+            x = cx + dx
+            if x < 0 or x >= ncx:
+                continue
+            cc = x + ncx * z
+            for s in range(start[cc], start[cc + 1]):
+                j = order[s]
+                if not moving and j >= n_moving:
+                    continue
+                ddx = pos[i, 0] - pos[j, 0]
+                ddz = pos[i, 2] - pos[j, 2]
+                d2 = ddx * ddx + ddz * ddz
+                if d2 >= r2:
+                    continue
+                for img in range(3 if moving else 1):
+                    if img == 0:
+                        if j == i:
+                            continue
+                        dy = pos[i, 1] - pos[j, 1]
+                    elif img == 1:
+                        dy = pos[i, 1] + pos[j, 1]
+                    else:
+                        dy = pos[i, 1] + pos[j, 1] - 2.0 * depth
+                    if d2 + dy * dy < r2:
                         if k < cap:
-                            nbr[i, k] = j
+                            nbr[i, k] = j | (img << IMAGE_SHIFT)
                         k += 1
-        nnb[i] = k
-    return nnb.max() if n > 0 else 0
+    return k
 
 
 @numba.njit(**PARALLEL)
-def fill_neighbours_mirrored(pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, nbr, nnb):
-    """As :func:`fill_neighbours_2d` for (N, 3) points between mirror planes y = 0 and y = depth;
-    entries encode the image (module docstring)."""
+def fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, asleep, nbr, nnb):
+    """Fill nbr (N, capacity) and nnb (N,); returns the largest neighbour count (> capacity: overflow).
+    ``depth`` > 0: (N, 3) points between mirror planes, else (N, 2).
+
+    ``asleep`` (n_moving,) or empty: a sleeping particle gets a row only if an awake one lists it (it
+    may be woken before the next build; rows are symmetric), every other sleeper an empty row: it
+    cannot wake before the next build, and nothing reads its row."""
     n = pos.shape[0]
-    cap = nbr.shape[1]
     r2 = r_list * r_list
+    sleeping = asleep.shape[0] > 0
+    halo = np.zeros(n_moving if sleeping else 0, np.uint8)
     for i in numba.prange(n):
-        c = cell[i]
-        cx = c % ncx
-        cz = c // ncx
-        k = 0
-        moving = i < n_moving
-        for dz in range(-1, 2):
-            z = cz + dz
-            if z < 0 or z >= ncz:
-                continue
-            for dx in range(-1, 2):
-                x = cx + dx
-                if x < 0 or x >= ncx:
-                    continue
-                cc = x + ncx * z
-                for s in range(start[cc], start[cc + 1]):
-                    j = order[s]
-                    if not moving and j >= n_moving:
-                        continue
-                    ddx = pos[i, 0] - pos[j, 0]
-                    ddz = pos[i, 2] - pos[j, 2]
-                    d2 = ddx * ddx + ddz * ddz
-                    if d2 >= r2:
-                        continue
-                    for img in range(3 if moving else 1):
-                        if img == 0:
-                            if j == i:
-                                continue
-                            dy = pos[i, 1] - pos[j, 1]
-                        elif img == 1:
-                            dy = pos[i, 1] + pos[j, 1]
-                        else:
-                            dy = pos[i, 1] + pos[j, 1] - 2.0 * depth
-                        if d2 + dy * dy < r2:
-                            if k < cap:
-                                nbr[i, k] = j | (img << IMAGE_SHIFT)
-                            k += 1
+        if sleeping and i < n_moving and asleep[i]:
+            nnb[i] = 0
+            continue
+        if depth > 0.0:
+            k = _row_mirrored(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
+        else:
+            k = _row_2d(i, pos, n_moving, cell, start, order, ncx, ncz, r2, nbr)
         nnb[i] = k
+        if sleeping and i < n_moving:
+            for e in range(min(k, nbr.shape[1])):
+                j = nbr[i, e] & INDEX_MASK
+                if j < n_moving and asleep[j]:
+                    halo[j] = 1
+    if sleeping:
+        for i in numba.prange(n_moving):
+            if halo[i]:
+                if depth > 0.0:
+                    nnb[i] = _row_mirrored(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
+                else:
+                    nnb[i] = _row_2d(i, pos, n_moving, cell, start, order, ncx, ncz, r2, nbr)
     return nnb.max() if n > 0 else 0
+
+
+NO_SLEEPERS = np.zeros(0, np.uint8)
 
 
 class NeighbourList:
@@ -155,8 +185,9 @@ class NeighbourList:
     def r_list(self):
         return self.r_support + self.skin
 
-    def build(self, pos, n_moving):
-        """(Re)build the table for points pos (N, 2) or (N, 3), the first n_moving of which move."""
+    def build(self, pos, n_moving, asleep=NO_SLEEPERS):
+        """(Re)build the table for points pos (N, 2) or (N, 3), the first n_moving of which move;
+        ``asleep`` (n_moving,) uint8 marks sleeping particles (:func:`fill_neighbours`)."""
         n = len(pos)
         plane = np.ascontiguousarray(pos[:, ::2]) if pos.shape[1] == 3 else pos  # (x, z)
         lo = plane.min(axis=0) - 1e-12
@@ -169,11 +200,8 @@ class NeighbourList:
             if self.nbr is None or self.nbr.shape != (n, self.capacity):
                 self.nbr = np.empty((n, self.capacity), np.int32)
                 self.nnb = np.empty(n, np.int64)
-            if self.mirror_depth > 0.0:
-                most = fill_neighbours_mirrored(pos, n_moving, cell, start, order, ncx, ncz, size,
-                                                self.mirror_depth, self.nbr, self.nnb)
-            else:
-                most = fill_neighbours_2d(pos, n_moving, cell, start, order, ncx, ncz, size, self.nbr, self.nnb)
+            most = fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, size, self.mirror_depth, asleep,
+                                   self.nbr, self.nnb)
             if most <= self.capacity:
                 break
             self.capacity = int(most * 1.25) + 4
@@ -187,16 +215,27 @@ class NeighbourList:
             return True
         if n_moving == 0:
             return False
-        return max_displacement(pos[:n_moving], self.anchor) > 0.5 * self.skin
+        return approach_bound(pos[:n_moving], self.anchor, self.mirror_depth > 0.0) > self.skin
 
 
 @numba.njit(**JIT)
-def max_displacement(pos, anchor):
-    m = 0.0
+def approach_bound(pos, anchor, mirrored):
+    """The most any listed distance can have shrunk since the build: the two largest displacements
+    summed (a pair closes by at most d_i + d_j; the fixed dummies by d_i alone), or, between mirror
+    planes, twice the largest move across the depth if larger (a particle and its own image). One
+    fast particle thus costs a rebuild only when it has used up nearly the whole skin, not half."""
+    d1 = 0.0
+    d2 = 0.0
+    dy = 0.0
     for i in range(pos.shape[0]):
         d = 0.0
         for k in range(pos.shape[1]):
             d += (pos[i, k] - anchor[i, k]) ** 2
-        if d > m:
-            m = d
-    return math.sqrt(m)
+        if d > d1:
+            d2 = d1
+            d1 = d
+        elif d > d2:
+            d2 = d
+        if mirrored:
+            dy = max(dy, abs(pos[i, 1] - anchor[i, 1]))
+    return max(math.sqrt(d1) + math.sqrt(d2), 2.0 * dy)

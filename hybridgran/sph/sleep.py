@@ -8,7 +8,8 @@ as a neighbour moves faster than v_s. This is the deactivation of rigid-body and
 (bodies below a velocity threshold for a time are taken out of the integration until touched).
 
 The state is one counter per particle, ``quiet`` (steps in a row below v_s): asleep when it has
-reached ``n_quiet``. v_s defaults to 1 mm/s: a deposit in which every particle moved that fast would
+reached ``n_quiet``. The neighbour table gives a sleeper a row only where an awake particle lists it
+(:func:`hybridgran.sph.neighbours.fill_neighbours`); one woken without a row forces a rebuild. v_s defaults to 1 mm/s: a deposit in which every particle moved that fast would
 hold a kinetic energy of v_s^2 / (2 g dz) ~ 5e-6 of the potential energy released by a mean drop dz
 of 10 mm, 20 times below the at-rest criterion (1e-4).
 """
@@ -20,41 +21,55 @@ from hybridgran.sph.neighbours import INDEX_MASK
 
 
 @numba.njit(**PARALLEL)
-def update_sleep(nf, vel, grad, acc, nbr, nnb, quiet, n_quiet, v_sleep):
-    """One step of the bookkeeping over granular particles i < nf (wall dummies never sleep);
-    returns how many fell asleep or woke. Rows may hold quasi-3-D image bits (masked off)."""
+def mark_near_moving(nf, vel, nbr, nnb, active, v2, near):
+    """near[j] = 1 for every granular j in the row of an awake particle faster than v_s (rows are
+    symmetric, so j then has a fast neighbour); the writes of the same value may race harmlessly."""
+    dim = vel.shape[1]
+    near[:] = 0
+    for k_act in numba.prange(active.shape[0]):
+        i = active[k_act]
+        own = 0.0
+        for a in range(dim):
+            own += vel[i, a] * vel[i, a]
+        if own >= v2:
+            for k in range(nnb[i]):
+                j = nbr[i, k] & INDEX_MASK
+                if j < nf:
+                    near[j] = 1
+
+
+@numba.njit(**PARALLEL)
+def update_sleep(nf, vel, grad, acc, nbr, nnb, active, quiet, n_quiet, v_sleep, near):
+    """One step of the bookkeeping over the granular particles i < nf (wall dummies never sleep):
+    only the rows of the awake movers are read. Returns (how many fell asleep or woke, how many of
+    those woke without a neighbour row: the table must be rebuilt before the next step)."""
     v2 = v_sleep * v_sleep
     dim = vel.shape[1]
+    mark_near_moving(nf, vel, nbr, nnb, active, v2, near)
     changes = 0
+    rowless = 0
     for i in numba.prange(nf):
-        fast = False
-        for k in range(nnb[i]):
-            j = nbr[i, k] & INDEX_MASK
-            if j < nf:
-                s2 = 0.0
-                for a in range(dim):
-                    s2 += vel[j, a] * vel[j, a]
-                if s2 > v2:
-                    fast = True
-                    break
         if quiet[i] >= n_quiet:
-            if fast:
+            if near[i]:
                 quiet[i] = 0
                 changes += 1
+                if nnb[i] == 0:
+                    rowless += 1
             continue
         own = 0.0
         for a in range(dim):
             own += vel[i, a] * vel[i, a]
-        if own >= v2 or fast:
+        if own >= v2 or near[i]:
             quiet[i] = 0
             continue
         quiet[i] += 1
         if quiet[i] >= n_quiet:
             changes += 1
-            vel[i, :] = 0.0
+            for a in range(dim):
+                vel[i, a] = 0.0
+                acc[i, a] = 0.0
             grad[i, :] = 0.0
-            acc[i, :] = 0.0
-    return changes
+    return changes, rowless
 
 
 def awake_indices(quiet, n_quiet):

@@ -35,7 +35,7 @@ from hybridgran.sph import equations2d as eq
 from hybridgran.sph import equations3d as eq3
 from hybridgran.sph.checks import all_sound, first_bad, step_limits
 from hybridgran.sph.constitutive import Kinetic, QuasiStatic, elastic_moduli_table
-from hybridgran.sph.neighbours import NeighbourList
+from hybridgran.sph.neighbours import NO_SLEEPERS, NeighbourList
 from hybridgran.sph.sleep import awake_indices, update_sleep
 from hybridgran.sph.smoothing import SUPPORT, w2, w3
 from hybridgran.sph.walls import WALL_NAMES, extrude_over_depth, floor_span, n_layers, wall_particles
@@ -251,6 +251,7 @@ class Stepper:
         self.sleep = None         # (v_s m/s, n_quiet steps) once settled particles may sleep
         self._active = None       # indices of the particles awake, rebuilt when that set changes
         self._asleep_in_tension = False
+        self._rowless_woke = False   # a sleeper woke without a neighbour row: rebuild before stepping
 
     def enable_sleep(self, speed_mps, n_quiet):
         """From now on particles slower than ``speed_mps`` for ``n_quiet`` steps sleep (sleep.py)."""
@@ -268,17 +269,25 @@ class Stepper:
                 self._asleep_in_tension = bool(np.any(p.art[:p.nf][asleep]))
         return self._active
 
-    def _update_sleep(self, p):
-        if self.sleep is not None and update_sleep(p.nf, p.vel, p.grad, p.acc, self.nl.nbr, self.nl.nnb, p.quiet,
-                                                   self.sleep[1], self.sleep[0]):
+    def _update_sleep(self, p, act):
+        if self.sleep is None:
+            return
+        if getattr(self, "_near", None) is None or len(self._near) != p.nf:
+            self._near = np.zeros(p.nf, np.uint8)
+        changes, rowless = update_sleep(p.nf, p.vel, p.grad, p.acc, self.nl.nbr, self.nl.nnb, act, p.quiet,
+                                        self.sleep[1], self.sleep[0], self._near)
+        if changes:
             self._active = None
+        self._rowless_woke = rowless > 0
 
     def neighbours(self, p, force=False):
-        if force or self.nl.needs_rebuild(p.pos, p.nf):
+        if force or self._rowless_woke or self.nl.needs_rebuild(p.pos, p.nf):
             if self.nl.cell is not None and self.nl.n_builds % RESORT_EVERY == 0 and len(self.nl.cell) == len(p.pos):
                 p = reorder(p, np.argsort(self.nl.cell[:p.nf], kind="stable"))
                 self._active = None
-            self.nl.build(p.pos, p.nf)
+            asleep = NO_SLEEPERS if self.sleep is None else (p.quiet >= self.sleep[1]).astype(np.uint8)
+            self.nl.build(p.pos, p.nf, asleep)
+            self._rowless_woke = False
             self._watch_crowding(p)
         return p
 
@@ -347,7 +356,7 @@ class Stepper:
                             s.w_dp, s.alpha, s.beta, gx, gz, n_art > 0 or self._asleep_in_tension, p.acc, p.wall_push)
         eq.kick_drift_2d(act, dt, p.acc, p.vel, p.pos, p.rho, p.sig_m, p.wall_push, s.mu_wall, s.depth_drag,
                          damping, self.guard(p))
-        self._update_sleep(p)
+        self._update_sleep(p, act)
         return p
 
     def _step_3d(self, p, dt, damping, gx, gz):
@@ -365,7 +374,7 @@ class Stepper:
                              s.w_dp, w, s.alpha, s.beta, gx, gz, n_art > 0 or self._asleep_in_tension, p.acc,
                              p.wall_push)
         eq3.kick_drift_3d(act, dt, p.acc, p.vel, p.pos, p.wall_push, s.mu_wall, damping, self.guard(p))
-        self._update_sleep(p)
+        self._update_sleep(p, act)
         return p
 
     def volumes(self, p):
