@@ -15,8 +15,6 @@ import time
 
 from hybridgran.bench_runs import ERROR_KEYS, deposit_errors, run_collapse_case
 
-SLEEP_SPEED = 3e-3   # m/s: the sleep speed measured as a skip
-
 
 def _pair(ctx, name, description, settings_with, settings_without, tolerance, engine="sph", timing="solver"):
     """Two runs; ``timing`` 'solver' compares the solvers' own wall times (physics skips), 'process' the
@@ -126,9 +124,10 @@ def measure_skips(ctx, tolerance):
     else:
         rows.append(_not_measurable("dimension_2d", "sph", f"quasi-3-D kernels not implemented "
                                     f"(physics.dimension accepts {list(dims)}): nothing to compare"))
-    rows.append(_pair(ctx, "sleeping_settled_regions", f"particles slower than {SLEEP_SPEED * 1e3:g} mm/s for "
-                      "0.01 s with no faster neighbour sleep (sph.sleep_speed_mps)",
-                      {**dx, "sph.sleep_speed_mps": SLEEP_SPEED}, {**dx, "sph.sleep_speed_mps": 0.0}, tolerance))
+    v_sleep = SCHEMA["sph.sleep_speed_mps"].default
+    rows.append(_pair(ctx, "sleeping_settled_regions", f"particles slower than {v_sleep * 1e3:g} mm/s for "
+                      f"{SCHEMA['sph.sleep_after_s'].default:g} s with no faster neighbour sleep (sph.sleep_speed_mps)",
+                      {**dx, "sph.sleep_speed_mps": v_sleep}, {**dx, "sph.sleep_speed_mps": 0.0}, tolerance))
     rows.append(_not_measurable("dem_contacts_in_cell_only", "lammps",
                                 "not implemented: lammps_inputs/shear_cell.in dumps every contact (compute "
                                 "pair/local over all); the post-processor weights contacts by the cell itself"))

@@ -37,7 +37,7 @@ SPH_FIELDS = {
     "sph.stop_at_rest": Field(bool, True, help="end the collapse once the deposit is at rest (false: run to t_end_s)"),
     "sph.density_filter_every": Field(int, 0, lo=0, hi=10**6, help="steps between Shepard filters of the "
                                       "bulk density (0: never)"),
-    "sph.sleep_speed_mps": Field(float, 0.0, lo=0.0, hi=1.0, help="collapse: particles slower than this (m/s) "
+    "sph.sleep_speed_mps": Field(float, 1e-3, lo=0.0, hi=1.0, help="collapse: particles slower than this (m/s) "
                                  "for sleep_after_s, with no faster neighbour, sleep (left out of the step) until a "
                                  "neighbour moves faster (0: never)"),
     "sph.sleep_after_s": Field(float, 0.01, lo=0.0, lo_open=True, hi=10.0, help="time below sleep_speed_mps "

@@ -96,7 +96,8 @@ def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path):
     asleep at the end (the one-sided column wakes from t = 0, all awake, as the solver starts it)."""
     from hybridgran.sph.solver import run_collapse
 
-    off = run_collapse(load_scene("one-sided", COLLAPSE), out_dir=tmp_path / "off", progress=False)
+    off = run_collapse(load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 0.0}), out_dir=tmp_path / "off",
+                       progress=False)
     on = run_collapse(load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 3e-3}), out_dir=tmp_path / "on",
                       progress=False)
     assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > 0.5 * on["n_particles"]

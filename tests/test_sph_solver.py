@@ -59,8 +59,7 @@ def test_bed_stays_at_rest_and_conserves_mass(bed):
     dz = p.pos[:p.nf, 1][np.argsort(p.ids)] - z_before[np.argsort(ids_before)]
     assert np.abs(dz).max() < 0.01 * bed.setup.spacing
     # continuity density agrees with the summation density in the interior
-    bed.stepper.neighbours(p, force=True)
-    nl = bed.stepper.nl
+    nl = bed.stepper.nl.build(p.pos, p.nf)   # every row (the stepper's table leaves sleepers out)
     summ = eq.summation_density_2d(p.pos, p.mass, p.nf, nl.nbr, nl.nnb, bed.setup.h)
     sel, _, _ = interior(bed)
     np.testing.assert_allclose(p.rho[:p.nf][sel], summ[sel], rtol=0.02)

@@ -384,14 +384,16 @@ class Stepper:
         return np.divide(p.mass, p.rho, out=self._vol)
 
     def filter_density(self, p):
-        """Shepard filter of the granular particles' bulk density (``sph.density_filter_every``)."""
+        """Shepard filter of the awake granular particles' bulk density (``sph.density_filter_every``;
+        a sleeper keeps its density, and may have no row to filter with)."""
         s = self.setup
         out = np.empty(p.nf)
         if s.dim == 3:
             eq3.shepard_density_3d(p.pos, p.rho, p.mass, p.nf, self.nl.nbr, self.nl.nnb, s.h, s.scene.depth_m, out)
         else:
             eq.shepard_density_2d(p.pos, p.rho, p.mass, p.nf, self.nl.nbr, self.nl.nnb, s.h, out)
-        p.rho[:p.nf] = out
+        act = self.active(p)
+        p.rho[act] = out[act]
 
     def check(self, p, step, t, dt, stage="collapse"):
         """Raise InstabilityError naming the term, the particles, the step and the time."""
