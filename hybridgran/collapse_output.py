@@ -242,7 +242,10 @@ class CollapseRecorder:
         return jobs
 
     def _plot_packing_maps(self, frames):
-        fig, axes, cax = stacked_panels(len(frames))
+        x_all = np.concatenate([x for _, x, _, _ in frames])
+        z_all = np.concatenate([z for _, _, z, _ in frames])
+        aspect = np.ptp(x_all) / max(np.ptp(z_all), 1e-12) if len(x_all) else None
+        fig, axes, cax = stacked_panels(len(frames), aspect)
         for ax, (t, x, z, pk) in zip(axes, frames):
             sc = ax.scatter(x, z, c=pk, s=4, cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0],
                             vmax=PACKING_RANGE[1], linewidths=0)

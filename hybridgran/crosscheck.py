@@ -471,7 +471,7 @@ def _write_grids(out_dir, recorder, grids, xc, zc):
 
 def _plot_grids(out_dir, grids, pick, xc, zc, summary):
     """packing_grid.png: the maps of packing_grid.npz; returns its path."""
-    fig, axes, cax = stacked_panels(len(pick), panel_height_in=1.7)
+    fig, axes, cax = stacked_panels(len(pick), (xc[-1] - xc[0]) / max(zc[-1], 1e-12))
     for ax, t in zip(axes, pick):
         im = ax.imshow(grids[t].T, origin="lower", extent=(xc[0], xc[-1], zc[0], zc[-1]),
                        cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0], vmax=PACKING_RANGE[1], aspect="equal")

@@ -56,11 +56,14 @@ def save_png(fig, path, dpi=110, tight=False):
     return Path(path)
 
 
-def stacked_panels(n, panel_height_in=1.6, width_in=7.0):
+def stacked_panels(n, data_aspect=None, width_in=7.0):
     """(fig, axes, colorbar axes): ``n`` map panels one above the other on a common x axis and a
     colour bar at the right, placed by hand (a constrained layout and a tight bounding box each cost a full extra
-    draw: together they doubled the time to write a run's maps)."""
+    draw: together they doubled the time to write a run's maps). ``data_aspect`` (x extent over z
+    extent of equal-aspect maps) sizes the panels so that the maps fill the width."""
     plt = pyplot()
+    axes_width_in = 0.76 * width_in
+    panel_height_in = 1.6 if not data_aspect else min(3.0, max(0.9, axes_width_in / data_aspect + 0.45))
     height = 0.6 + panel_height_in * n
     fig, axes = plt.subplots(n, 1, figsize=(width_in, height), squeeze=False, sharex=True)
     fig.subplots_adjust(left=0.1, right=0.86, bottom=0.45 / height, top=1 - 0.3 / height, hspace=0.5)

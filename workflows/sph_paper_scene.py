@@ -9,7 +9,7 @@ Writes into --out the collapse's own outputs (summary.json, profiles.csv, energy
 targets.json, targets.md and energy.png (the kinetic over the released potential energy against
 time, with the at-rest threshold).
 
-    python workflows/sph_paper_scene.py --out docs/paper_scene --set output.vtu=false   # ~5 min, 2 cores
+    python workflows/sph_paper_scene.py --out docs/paper_scene --set output.vtu=false   # ~3 min, 2 cores
     python workflows/sph_paper_scene.py --out /tmp/p --set sph.t_end_s=0.05   # a short check
 """
 import argparse
@@ -20,6 +20,7 @@ import numpy as np
 
 from hybridgran.deposit import AT_REST_ENERGY_RATIO
 from hybridgran.experiments import LUBE_2005_RUNOUT
+from hybridgran.figures import pyplot, save_png
 from hybridgran.fileio import atomic_path, read_csv, write_json
 from hybridgran.scene import load_scene
 from hybridgran.sph.solver import run_collapse
@@ -41,13 +42,13 @@ def targets(summary, energy):
     lube = LUBE_2005_RUNOUT(a)
     wall = summary["wall_time_s"]
     return [
-        ("wall time to rest, 2 cores (s)", wall if summary["at_rest"] else f"{wall:.0f} to t_max, not at rest",
+        ("wall time to rest, 2 cores (s)", f"{wall:.0f}" if summary["at_rest"] else f"{wall:.0f} to t_max, not at rest",
          f"<= {TARGET_WALL_S:g}", bool(summary["at_rest"] and wall <= TARGET_WALL_S)),
         ("particles, steps", f"{summary['n_particles']}, {summary['n_steps']}", "9360", summary["n_particles"] == 9360),
-        ("particle-steps per second", f"{summary['particle_steps_per_s']:.3g}", "", None),
+        ("particle-steps per second (sleeping particles counted)", f"{summary['particle_steps_per_s']:.3g}", "", None),
         ("kinetic / released potential energy at the end", f"{ratio[-1]:.2g}", f"< {AT_REST_ENERGY_RATIO:g}",
          bool(ratio[-1] < AT_REST_ENERGY_RATIO)),
-        ("first output time below the at-rest ratio (s)", float(energy["time_s"][below[0]]) if len(below) else "never",
+        ("first output time below the at-rest ratio (s)", f"{energy['time_s'][below[0]]:.2f}" if len(below) else "never",
          "", None),
         ("angle of repose (deg)", f"{summary['angle_of_repose_deg']:.1f}", f"{PAPER_ANGLE_DEG:g} (paper)",
          bool(abs(summary["angle_of_repose_deg"] - PAPER_ANGLE_DEG) <= 2.0)),
@@ -66,11 +67,7 @@ def write_outputs(out, summary, energy, rows):
     lines += [f"| {q} | {m} | {t} | {'' if ok is None else ('yes' if ok else 'no')} |" for q, m, t, ok in rows]
     with atomic_path(out / "targets.md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     t = energy["time_s"]
     ratio = energy_ratio(energy)
     fig, ax = plt.subplots(figsize=(6, 3.2))
@@ -79,9 +76,7 @@ def write_outputs(out, summary, energy, rows):
     ax.set_xlabel("time after the wall is removed (s)")
     ax.set_ylabel("kinetic / released potential energy")
     ax.legend(fontsize=8)
-    with atomic_path(out / "energy.png") as tmp:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
-    plt.close(fig)
+    save_png(fig, out / "energy.png", dpi=120, tight=True)
 
 
 def main(argv=None):
