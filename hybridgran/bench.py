@@ -290,6 +290,7 @@ def reference_spread(ctx, ref, settings, ref_key):
         rows.append(row)
     ctx.rows += rows
     spread = {}
+    ctx.reference_spread = spread
     for key in ERROR_KEYS:
         values = [r[key] for r in rows if r[key] is not None]
         spread[key] = max(values) if values and len(values) == len(rows) else None

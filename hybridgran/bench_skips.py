@@ -140,6 +140,11 @@ def measure_skips(ctx, tolerance):
         rows.append(_pair(ctx, "dem_output_thinning", f"DEM dumps every {out_dt:g} s instead of {out_dt / 5:g} s",
                           {**dem, "dem.output_interval_s": out_dt}, {**dem, "dem.output_interval_s": out_dt / 5},
                           tolerance, engine="lammps", timing="process"))
+    spread = getattr(ctx, "reference_spread", None) or {}
+    for r in rows:
+        # a change no larger than what round-off alone does to the finest run cannot be told apart
+        if r.get("changes_answer") and r["solver"] == "sph" and all(spread.get(k) is not None for k in ERROR_KEYS):
+            r["within_reference_spread"] = all(r[k] is None or r[k] <= spread[k] for k in ERROR_KEYS)
     flagged = [r["skip"] for r in rows if r.get("changes_answer")]
     return {"rows": rows, "flagged": flagged, "tolerance": tolerance,
             "rule": "a skip whose change exceeds the tolerance on any measure is flagged (changes_answer)"}

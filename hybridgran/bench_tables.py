@@ -181,8 +181,9 @@ def readme_table(data):
     sk = data.get("skips") or {}
     for r in sk.get("rows", []):
         if r.get("measured"):
+            spread = " (within the finest run's round-off spread)" if r.get("within_reference_spread") else ""
             lines.append(f"| skip {r['skip']}: speedup, changes the answer | {_fmt(r['speedup'], '.2f', ' x')}, "
-                         f"{_fmt(r['changes_answer'])} | no change beyond tolerance |")
+                         f"{_fmt(r['changes_answer'])}{spread} | no change beyond tolerance |")
     lines += ["", f"Regenerate: `hybridgran bench --suite {suite} --out DIR` (full tables in DIR/bench.json and "
               "DIR/*.csv)."]
     return "\n".join(lines) + "\n"

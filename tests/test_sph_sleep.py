@@ -117,3 +117,7 @@ def test_the_table_gives_rows_to_the_sleepers_an_awake_particle_lists_and_no_oth
     assert np.all(nl.nnb[5:] == 0)
     for i in range(5):
         assert set(nl.nbr[i, :nl.nnb[i]]) == set(full.nbr[i, :full.nnb[i]])
+    # a sleeper woken without a row gets the row the build would have given it
+    assert nl.fill_rows(np.array([7, 9]), n)
+    for i in (7, 9):
+        assert set(nl.nbr[i, :nl.nnb[i]]) == set(full.nbr[i, :full.nnb[i]]) and nl.nnb[i] == 4

@@ -163,6 +163,22 @@ def fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, 
     return nnb.max() if n > 0 else 0
 
 
+@numba.njit(**PARALLEL)
+def fill_rows(rows, pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, nbr, nnb):
+    """Fill the rows ``rows`` as the last build would have (``pos`` the positions of that build);
+    returns the largest count (> capacity: overflow)."""
+    r2 = r_list * r_list
+    most = 0
+    for k in numba.prange(rows.shape[0]):
+        i = rows[k]
+        if depth > 0.0:
+            nnb[i] = _row_mirrored(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
+        else:
+            nnb[i] = _row_2d(i, pos, n_moving, cell, start, order, ncx, ncz, r2, nbr)
+        most = max(most, nnb[i])
+    return most
+
+
 NO_SLEEPERS = np.zeros(0, np.uint8)
 
 
@@ -205,10 +221,20 @@ class NeighbourList:
             if most <= self.capacity:
                 break
             self.capacity = int(most * 1.25) + 4
-        self.anchor = pos[:n_moving].copy()
+        self.built = pos.copy()              # the positions of this build (rows filled later use them)
+        self.anchor = self.built[:n_moving]
         self.cell = cell
+        self._bins = (cell, start, order, ncx, ncz)
         self.n_builds += 1
         return self
+
+    def fill_rows(self, rows, n_moving):
+        """Give the rows ``rows`` (left empty for sleepers) their entries as of the last build, so the
+        table stays valid as a whole; False if one overflows the capacity (then rebuild)."""
+        cell, start, order, ncx, ncz = self._bins
+        most = fill_rows(rows, self.built, n_moving, cell, start, order, ncx, ncz, self.r_list, self.mirror_depth,
+                         self.nbr, self.nnb)
+        return most <= self.capacity
 
     def needs_rebuild(self, pos, n_moving):
         if self.anchor is None or len(self.anchor) != n_moving or len(self.nnb) != len(pos):

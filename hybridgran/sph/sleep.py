@@ -9,7 +9,8 @@ as a neighbour moves faster than v_s. This is the deactivation of rigid-body and
 
 The state is one counter per particle, ``quiet`` (steps in a row below v_s): asleep when it has
 reached ``n_quiet``. The neighbour table gives a sleeper a row only where an awake particle lists it
-(:func:`hybridgran.sph.neighbours.fill_neighbours`); one woken without a row forces a rebuild. v_s defaults to 1 mm/s: a deposit in which every particle moved that fast would
+(:func:`hybridgran.sph.neighbours.fill_neighbours`); one woken without a row gets it filled as of
+the last build (:meth:`NeighbourList.fill_rows`). v_s defaults to 1 mm/s: a deposit in which every particle moved that fast would
 hold a kinetic energy of v_s^2 / (2 g dz) ~ 5e-6 of the potential energy released by a mean drop dz
 of 10 mm, 20 times below the at-rest criterion (1e-4).
 """
@@ -42,7 +43,7 @@ def mark_near_moving(nf, vel, nbr, nnb, active, v2, near):
 def update_sleep(nf, vel, grad, acc, nbr, nnb, active, quiet, n_quiet, v_sleep, near):
     """One step of the bookkeeping over the granular particles i < nf (wall dummies never sleep):
     only the rows of the awake movers are read. Returns (how many fell asleep or woke, how many of
-    those woke without a neighbour row: the table must be rebuilt before the next step)."""
+    those woke without a neighbour row, which must be filled before the next step)."""
     v2 = v_sleep * v_sleep
     dim = vel.shape[1]
     mark_near_moving(nf, vel, nbr, nnb, active, v2, near)

@@ -251,7 +251,7 @@ class Stepper:
         self.sleep = None         # (v_s m/s, n_quiet steps) once settled particles may sleep
         self._active = None       # indices of the particles awake, rebuilt when that set changes
         self._asleep_in_tension = False
-        self._rowless_woke = False   # a sleeper woke without a neighbour row: rebuild before stepping
+        self._rebuild_next = False   # a woken sleeper's row overflowed the table: rebuild before stepping
 
     def enable_sleep(self, speed_mps, n_quiet):
         """From now on particles slower than ``speed_mps`` for ``n_quiet`` steps sleep (sleep.py)."""
@@ -278,16 +278,18 @@ class Stepper:
                                         self.sleep[1], self.sleep[0], self._near)
         if changes:
             self._active = None
-        self._rowless_woke = rowless > 0
+        if rowless:
+            woke = np.flatnonzero((self.nl.nnb[:p.nf] == 0) & (p.quiet < self.sleep[1]))
+            self._rebuild_next = not self.nl.fill_rows(woke, p.nf)
 
     def neighbours(self, p, force=False):
-        if force or self._rowless_woke or self.nl.needs_rebuild(p.pos, p.nf):
+        if force or self._rebuild_next or self.nl.needs_rebuild(p.pos, p.nf):
             if self.nl.cell is not None and self.nl.n_builds % RESORT_EVERY == 0 and len(self.nl.cell) == len(p.pos):
                 p = reorder(p, np.argsort(self.nl.cell[:p.nf], kind="stable"))
                 self._active = None
             asleep = NO_SLEEPERS if self.sleep is None else (p.quiet >= self.sleep[1]).astype(np.uint8)
             self.nl.build(p.pos, p.nf, asleep)
-            self._rowless_woke = False
+            self._rebuild_next = False
             self._watch_crowding(p)
         return p
 
