@@ -142,9 +142,10 @@ def measure_skips(ctx, tolerance):
                           tolerance, engine="lammps", timing="process"))
     spread = getattr(ctx, "reference_spread", None) or {}
     for r in rows:
-        # a change no larger than what round-off alone does to the finest run cannot be told apart
+        # a change beyond the tolerance but no larger than what round-off alone does to the finest
+        # run cannot be told apart from it
         if r.get("changes_answer") and r["solver"] == "sph" and all(spread.get(k) is not None for k in ERROR_KEYS):
-            r["within_reference_spread"] = all(r[k] is None or r[k] <= spread[k] for k in ERROR_KEYS)
+            r["within_reference_spread"] = all(r[k] <= spread[k] for k in r["exceeds_tolerance"])
     flagged = [r["skip"] for r in rows if r.get("changes_answer")]
     return {"rows": rows, "flagged": flagged, "tolerance": tolerance,
             "rule": "a skip whose change exceeds the tolerance on any measure is flagged (changes_answer)"}
