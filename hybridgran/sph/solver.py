@@ -252,6 +252,7 @@ class Stepper:
         self._active = None       # indices of the particles awake, rebuilt when that set changes
         self._asleep_in_tension = False
         self._rebuild_next = False   # a woken sleeper's row overflowed the table: rebuild before stepping
+        self._near = None            # per particle: 1 if an awake mover lists it (sleep.mark_near_moving)
 
     def enable_sleep(self, speed_mps, n_quiet):
         """From now on particles slower than ``speed_mps`` for ``n_quiet`` steps sleep (sleep.py)."""
@@ -272,7 +273,7 @@ class Stepper:
     def _update_sleep(self, p, act):
         if self.sleep is None:
             return
-        if getattr(self, "_near", None) is None or len(self._near) != p.nf:
+        if self._near is None or len(self._near) != p.nf:
             self._near = np.zeros(p.nf, np.uint8)
         changes, rowless = update_sleep(p.nf, p.vel, p.grad, p.acc, self.nl.nbr, self.nl.nnb, act, p.quiet,
                                         self.sleep[1], self.sleep[0], self._near)
