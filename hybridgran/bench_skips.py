@@ -140,15 +140,21 @@ def measure_skips(ctx, tolerance):
         rows.append(_pair(ctx, "dem_output_thinning", f"DEM dumps every {out_dt:g} s instead of {out_dt / 5:g} s",
                           {**dem, "dem.output_interval_s": out_dt}, {**dem, "dem.output_interval_s": out_dt / 5},
                           tolerance, engine="lammps", timing="process"))
-    spread = getattr(ctx, "reference_spread", None) or {}
-    for r in rows:
-        # a change beyond the tolerance but no larger than what round-off alone does to the finest
-        # run cannot be told apart from it
-        if r.get("changes_answer") and r["solver"] == "sph" and all(spread.get(k) is not None for k in ERROR_KEYS):
-            r["within_reference_spread"] = all(r[k] <= spread[k] for k in r["exceeds_tolerance"])
+    mark_within_spread(rows, getattr(ctx, "reference_spread", None) or {})
     flagged = [r["skip"] for r in rows if r.get("changes_answer")]
     return {"rows": rows, "flagged": flagged, "tolerance": tolerance,
             "rule": "a skip whose change exceeds the tolerance on any measure is flagged (changes_answer)"}
+
+
+def mark_within_spread(rows, spread):
+    """``within_reference_spread`` on each SPH skip that changes the answer: True when every measure
+    beyond the tolerance is no larger than what round-off alone does to the finest run (``spread``,
+    the sph_convergence section's ``reference_spread``), so the change cannot be told from it."""
+    if not all(spread.get(k) is not None for k in ERROR_KEYS):
+        return
+    for r in rows:
+        if r.get("changes_answer") and r["solver"] == "sph":
+            r["within_reference_spread"] = all(r[k] <= spread[k] for k in r["exceeds_tolerance"])
 
 
 def finite_or_none(x):

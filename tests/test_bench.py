@@ -282,3 +282,22 @@ def test_quick_tables_and_figures(quick):
     table = (out / "README_table.md").read_text()
     assert "| quantity | value | target |" in table and "hybridgran bench --suite" in table
     assert "nan" not in table.lower().replace("n/a", "")
+
+
+def test_a_skip_change_within_the_reference_spread_is_marked_so():
+    from hybridgran.bench_skips import mark_within_spread
+
+    spread = {"err_runout_rel": 0.06, "err_height_rel": 1e-5, "err_angle_deg": 4.0, "err_profile_l2": 0.07}
+    base = {"solver": "sph", "changes_answer": True, "err_runout_rel": 0.0, "err_height_rel": 1e-4,
+            "err_profile_l2": 0.02}
+    inside = {**base, "skip": "a", "err_angle_deg": 1.4, "exceeds_tolerance": ["err_angle_deg"]}
+    outside = {**base, "skip": "b", "err_angle_deg": 4.7, "exceeds_tolerance": ["err_angle_deg"]}
+    same = {**base, "skip": "c", "changes_answer": False, "err_angle_deg": 0.1, "exceeds_tolerance": []}
+    mark_within_spread([inside, outside, same], spread)
+    # the height change (1e-4) is above the spread but within the tolerance: it does not count
+    assert inside["within_reference_spread"] is True and outside["within_reference_spread"] is False
+    assert "within_reference_spread" not in same
+    rows = [dict(inside)]
+    rows[0].pop("within_reference_spread")
+    mark_within_spread(rows, {**spread, "err_angle_deg": None})   # no spread measured: nothing marked
+    assert "within_reference_spread" not in rows[0]

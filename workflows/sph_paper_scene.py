@@ -45,7 +45,8 @@ def targets(summary, energy):
         ("wall time to rest, 2 cores (s)", f"{wall:.0f}" if summary["at_rest"] else f"{wall:.0f} to t_max, not at rest",
          f"<= {TARGET_WALL_S:g}", bool(summary["at_rest"] and wall <= TARGET_WALL_S)),
         ("particles, steps", f"{summary['n_particles']}, {summary['n_steps']}", "9360", summary["n_particles"] == 9360),
-        ("particle-steps per second (sleeping particles counted)", f"{summary['particle_steps_per_s']:.3g}", "", None),
+        ("particle-steps per second: all particles, awake ones", f"{summary['particle_steps_per_s']:.3g}, "
+                                                                f"{summary['awake_particle_steps_per_s']:.3g}", "", None),
         ("kinetic / released potential energy at the end", f"{ratio[-1]:.2g}", f"< {AT_REST_ENERGY_RATIO:g}",
          bool(ratio[-1] < AT_REST_ENERGY_RATIO)),
         ("first output time below the at-rest ratio (s)", f"{energy['time_s'][below[0]]:.2f}" if len(below) else "never",

@@ -253,6 +253,7 @@ class Stepper:
         self._asleep_in_tension = False
         self._rebuild_next = False   # a woken sleeper's row overflowed the table: rebuild before stepping
         self._near = None            # per particle: 1 if an awake mover lists it (sleep.mark_near_moving)
+        self.awake_steps = 0         # particle-steps actually integrated (sleepers left out)
 
     def enable_sleep(self, speed_mps, n_quiet):
         """From now on particles slower than ``speed_mps`` for ``n_quiet`` steps sleep (sleep.py)."""
@@ -350,6 +351,7 @@ class Stepper:
         nbr, nnb = self.nl.nbr, self.nl.nnb
         nf = p.nf
         act = self.active(p)
+        self.awake_steps += len(act)
         eq.extrapolate_wall_velocity_2d(p.pos, p.vel, p.rho, nf, nbr, nnb, p.wall_id, eq.WALL_NORMALS, s.h, s.rho0)
         eq.velocity_gradient_2d(p.pos, p.vel, self.volumes(p), act, nbr, nnb, s.h, p.grad)
         n_art = eq.update_stress_2d(act, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
@@ -368,6 +370,7 @@ class Stepper:
         nf = p.nf
         w = s.scene.depth_m
         act = self.active(p)
+        self.awake_steps += len(act)
         eq3.extrapolate_wall_velocity_3d(p.pos, p.vel, p.rho, nf, nbr, nnb, p.wall_id, eq3.WALL_NORMALS, s.h, s.rho0)
         eq3.velocity_gradient_3d(p.pos, p.vel, self.volumes(p), act, nbr, nnb, s.h, w, p.grad)
         n_art = eq3.update_stress_3d(act, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
@@ -664,6 +667,8 @@ class Run:
             "wall_time_s": getattr(self, "wall_time", self.stepping_wall),
             "stepping_wall_time_s": self.stepping_wall,
             "particle_steps_per_s": (self.p.nf * n_steps / self.stepping_wall) if self.stepping_wall > 0 else None,
+            "awake_particle_steps_per_s": (self.stepper.awake_steps / self.stepping_wall
+                                           if self.stepping_wall > 0 else None),
             "law": {"path": str(getattr(law, "path", "")), "description": law.data.get("description", ""),
                     "provenance": law.data.get("provenance", {}), "moduli_source": s.moduli_source},
             "materials": s.materials.as_dict(),
@@ -688,7 +693,8 @@ class Run:
         meta = {"version": CHECKPOINT_VERSION, "nf": p.nf, "t": self.t, "step_count": self.step_count,
                 "settle_steps": self.settle_steps, "settle_time": self.settle_time,
                 "next_output": self.next_output, "n_outputs": self.n_outputs, "stepping_wall": self.stepping_wall,
-                "n_builds": self.stepper.nl.n_builds, "rest_since": self.rest_since,
+                "n_builds": self.stepper.nl.n_builds, "awake_steps": self.stepper.awake_steps,
+                "rest_since": self.rest_since,
                 "scene": self.scene.as_dict(), "recorder": self.recorder.state()}
         blob = np.frombuffer(pickle.dumps(meta), dtype=np.uint8)
         with atomic_path(self.out_dir / CHECKPOINT) as tmp:
@@ -722,6 +728,7 @@ class Run:
         self.recorder.restore(meta["recorder"])
         self.stage = "collapse"
         self.stepper.nl.n_builds = int(meta["n_builds"])
+        self.stepper.awake_steps = int(meta.get("awake_steps", 0))
         self.stepper.neighbours(self.p, force=True)
 
 
