@@ -55,44 +55,18 @@ def bin_points_2d(pos, cell_size, lo_x, lo_z, ncx, ncz):
 
 
 @numba.njit(**JIT)
-def _row_2d(i, pos, n_moving, cell, start, order, ncx, ncz, r2, nbr):
-    """Fill row i from the 3 x 3 cells around it; returns its length (may exceed the capacity)."""
+def _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr):
+    """Fill row i from the 3 x 3 cells around it; returns its length (may exceed the capacity).
+    ``depth`` > 0: (N, 3) points between the mirror planes, a moving point's entries encoding the
+    image; else (N, 2) points, entries plain indices."""
     cap = nbr.shape[1]
-    c = cell[i]
-    cx = c % ncx
-    cz = c // ncx
-    k = 0
-    for dz in range(-1, 2):
-        z = cz + dz
-        if z < 0 or z >= ncz:
-            continue
-        for dx in range(-1, 2):
-            x = cx + dx
-            if x < 0 or x >= ncx:
-                continue
-            cc = x + ncx * z
-            for s in range(start[cc], start[cc + 1]):
-                j = order[s]
-                if j == i or (i >= n_moving and j >= n_moving):
-                    continue
-                ddx = pos[i, 0] - pos[j, 0]
-                ddz = pos[i, 1] - pos[j, 1]
-                if ddx * ddx + ddz * ddz < r2:
-                    if k < cap:
-                        nbr[i, k] = j
-                    k += 1
-    return k
-
-
-@numba.njit(**JIT)
-def _row_mirrored(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr):
-    """As :func:`_row_2d` for (N, 3) points between the mirror planes; entries encode the image."""
-    cap = nbr.shape[1]
+    zc = pos.shape[1] - 1
     c = cell[i]
     cx = c % ncx
     cz = c // ncx
     k = 0
     moving = i < n_moving
+    n_img = 3 if depth > 0.0 and moving else 1
     for dz in range(-1, 2):
         z = cz + dz
         if z < 0 or z >= ncz:
@@ -107,15 +81,15 @@ def _row_mirrored(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr
                 if not moving and j >= n_moving:
                     continue
                 ddx = pos[i, 0] - pos[j, 0]
-                ddz = pos[i, 2] - pos[j, 2]
+                ddz = pos[i, zc] - pos[j, zc]
                 d2 = ddx * ddx + ddz * ddz
                 if d2 >= r2:
                     continue
-                for img in range(3 if moving else 1):
+                for img in range(n_img):
                     if img == 0:
                         if j == i:
                             continue
-                        dy = pos[i, 1] - pos[j, 1]
+                        dy = pos[i, 1] - pos[j, 1] if depth > 0.0 else 0.0
                     elif img == 1:
                         dy = pos[i, 1] + pos[j, 1]
                     else:
@@ -143,10 +117,7 @@ def fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, 
         if sleeping and i < n_moving and asleep[i]:
             nnb[i] = 0
             continue
-        if depth > 0.0:
-            k = _row_mirrored(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
-        else:
-            k = _row_2d(i, pos, n_moving, cell, start, order, ncx, ncz, r2, nbr)
+        k = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
         nnb[i] = k
         if sleeping and i < n_moving:
             for e in range(min(k, nbr.shape[1])):
@@ -156,10 +127,7 @@ def fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, 
     if sleeping:
         for i in numba.prange(n_moving):
             if halo[i]:
-                if depth > 0.0:
-                    nnb[i] = _row_mirrored(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
-                else:
-                    nnb[i] = _row_2d(i, pos, n_moving, cell, start, order, ncx, ncz, r2, nbr)
+                nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
     return nnb.max() if n > 0 else 0
 
 
@@ -171,10 +139,7 @@ def fill_rows(rows, pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, 
     most = 0
     for k in numba.prange(rows.shape[0]):
         i = rows[k]
-        if depth > 0.0:
-            nnb[i] = _row_mirrored(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
-        else:
-            nnb[i] = _row_2d(i, pos, n_moving, cell, start, order, ncx, ncz, r2, nbr)
+        nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
         most = max(most, nnb[i])
     return most
 
