@@ -290,10 +290,10 @@ def reference_spread(ctx, ref, settings, ref_key):
         rows.append(row)
     ctx.rows += rows
     spread = {}
-    ctx.reference_spread = spread
     for key in ERROR_KEYS:
         values = [r[key] for r in rows if r[key] is not None]
         spread[key] = max(values) if values and len(values) == len(rows) else None
+    ctx.reference_spread = spread
     return {"reference_repeats": len(rows), "reference_repeat_disorder": REPEAT_DISORDER,
             "reference_spread": spread if rows else None}
 

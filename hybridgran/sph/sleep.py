@@ -73,6 +73,11 @@ def update_sleep(nf, vel, grad, acc, nbr, nnb, active, quiet, n_quiet, v_sleep, 
     return changes, rowless
 
 
+def asleep_mask(quiet, n_quiet):
+    """True for the granular particles asleep."""
+    return quiet >= n_quiet
+
+
 def awake_indices(quiet, n_quiet):
     """Indices of the granular particles awake (int64, ascending: the cell-sorted order)."""
-    return np.flatnonzero(quiet < n_quiet).astype(np.int64)
+    return np.flatnonzero(~asleep_mask(quiet, n_quiet)).astype(np.int64)

@@ -36,7 +36,7 @@ from hybridgran.sph import equations3d as eq3
 from hybridgran.sph.checks import all_sound, first_bad, step_limits
 from hybridgran.sph.constitutive import Kinetic, QuasiStatic, elastic_moduli_table
 from hybridgran.sph.neighbours import NO_SLEEPERS, NeighbourList
-from hybridgran.sph.sleep import awake_indices, update_sleep
+from hybridgran.sph.sleep import asleep_mask, awake_indices, update_sleep
 from hybridgran.sph.smoothing import SUPPORT, w2, w3
 from hybridgran.sph.walls import WALL_NAMES, extrude_over_depth, floor_span, n_layers, wall_particles
 
@@ -267,8 +267,7 @@ class Stepper:
                 self._active = np.arange(p.nf, dtype=np.int64)
             else:
                 self._active = awake_indices(p.quiet, self.sleep[1])
-                asleep = p.quiet >= self.sleep[1]
-                self._asleep_in_tension = bool(np.any(p.art[:p.nf][asleep]))
+                self._asleep_in_tension = bool(np.any(p.art[:p.nf][asleep_mask(p.quiet, self.sleep[1])]))
         return self._active
 
     def _update_sleep(self, p, act):
@@ -281,7 +280,7 @@ class Stepper:
         if changes:
             self._active = None
         if rowless:
-            woke = np.flatnonzero((self.nl.nnb[:p.nf] == 0) & (p.quiet < self.sleep[1]))
+            woke = np.flatnonzero((self.nl.nnb[:p.nf] == 0) & ~asleep_mask(p.quiet, self.sleep[1]))
             self._rebuild_next = not self.nl.fill_rows(woke, p.nf)
 
     def neighbours(self, p, force=False):
@@ -289,7 +288,7 @@ class Stepper:
             if self.nl.cell is not None and self.nl.n_builds % RESORT_EVERY == 0 and len(self.nl.cell) == len(p.pos):
                 p = reorder(p, np.argsort(self.nl.cell[:p.nf], kind="stable"))
                 self._active = None
-            asleep = NO_SLEEPERS if self.sleep is None else (p.quiet >= self.sleep[1]).astype(np.uint8)
+            asleep = NO_SLEEPERS if self.sleep is None else asleep_mask(p.quiet, self.sleep[1]).astype(np.uint8)
             self.nl.build(p.pos, p.nf, asleep)
             self._rebuild_next = False
             self._watch_crowding(p)
@@ -640,7 +639,7 @@ class Run:
         if "shear_strain" in self.fields:
             out["point_data"]["accumulated_shear_strain"] = p.e_acc[order]
         if self.stepper.sleep is not None:
-            out["point_data"]["asleep"] = (p.quiet[order] >= self.stepper.sleep[1]).astype(np.float64)
+            out["point_data"]["asleep"] = asleep_mask(p.quiet[order], self.stepper.sleep[1]).astype(np.float64)
         return out
 
     def output(self):
@@ -678,7 +677,7 @@ class Run:
                            "front_back_walls": "mirror boundaries with wall friction" if s.dim == 3 else
                            ("Coulomb drag term" if s.depth_drag > 0 else "none (wide channel)")},
             "dt_factor": sc.sph["dt_factor"],
-            "asleep_at_end": (int(np.count_nonzero(self.p.quiet >= self.stepper.sleep[1]))
+            "asleep_at_end": (int(np.count_nonzero(asleep_mask(self.p.quiet, self.stepper.sleep[1])))
                               if self.stepper.sleep is not None and self.p is not None else 0),
             "scene_values": sc.as_dict(),
         }
