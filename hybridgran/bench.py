@@ -46,7 +46,7 @@ ROW_FIELDS = ("solver", "study", "label", "resolution", "resolution_unit", "dt_f
               "process_wall_time_s",
               "n_particles", "n_steps", *ERROR_KEYS, "err_runout_rel_dem", "err_height_rel_dem",
               "err_angle_deg_dem", "err_profile_l2_dem", "runout_m", "final_height_m", "angle_of_repose_deg",
-              "is_default", "is_reference", "status", "reason")
+              "is_default", "is_reference", "status", "reason", "resumed")
 # What counts as "the same answer" for a skip (and the resolution of the benchmark's comparisons).
 TOLERANCE = {"err_runout_rel": 0.02, "err_height_rel": 0.02, "err_angle_deg": 1.0, "err_profile_l2": 0.01}
 
@@ -202,7 +202,7 @@ def make_row(solver, study, result, resolution, unit, dt_factor, *, is_default=F
                n_steps=result.value("n_steps"), runout_m=result.value("runout_m"),
                final_height_m=result.value("final_height_m"), angle_of_repose_deg=result.value("angle_of_repose_deg"),
                is_default=bool(is_default), is_reference=bool(is_reference), status=result.status,
-               reason=result.message or "")
+               reason=result.message or "", resumed=result.resumed)
     row.update(extra)
     return row
 
@@ -216,8 +216,10 @@ def _fill_errors(row, errors, reasons):
 class Context:
     """What the sections share: the suite, the output folder, the rows and the section records."""
 
-    def __init__(self, suite, out_dir, dem_reference=None, peer=None, workers=2, scheduler=None, progress=True):
+    def __init__(self, suite, out_dir, dem_reference=None, peer=None, workers=2, scheduler=None, progress=True,
+                 resume=False):
         self.suite = suite
+        self.resume = resume      # reuse the convergence studies' cases finished by an earlier bench
         self.out = Path(out_dir)
         self.work = self.out / "runs"
         self.dem_reference = Path(dem_reference) if dem_reference else None
@@ -247,7 +249,7 @@ def sph_convergence(ctx):
             ctx.say(f"SPH {label}")
             settings = {**s.sph_settings, "sph.spacing_m": dx, "sph.dt_factor": dt}
             results[(dx, dt)] = run_collapse_case(label, s.scene, settings, ctx.work / label,
-                                                  timeout_s=s.case_timeout_s)
+                                                  timeout_s=s.case_timeout_s, resume=ctx.resume)
     ref_key = (min(s.spacings), min(s.dt_factors))
     ref = results[ref_key]
     dem = load_reference(ctx.dem_reference) if ctx.dem_reference else None
@@ -283,7 +285,7 @@ def reference_spread(ctx, ref, settings, ref_key):
         label = f"{ref.label}_repeat{seed}"
         ctx.say(f"SPH {label} (reference from a start perturbed by {REPEAT_DISORDER:g} spacings)")
         res = run_collapse_case(label, s.scene, {**settings, "sph.initial_disorder": REPEAT_DISORDER, "sph.seed": seed},
-                                ctx.work / label, timeout_s=s.case_timeout_s)
+                                ctx.work / label, timeout_s=s.case_timeout_s, resume=ctx.resume)
         row = make_row("sph", REPEAT_STUDY, res, ref_key[0], "m (particle spacing)", ref_key[1], seed=seed)
         _fill_errors(row, *deposit_errors(res, ref))
         _dem_errors(row, res, None, None)
@@ -361,7 +363,7 @@ def dem_convergence(ctx):
         ctx.say(f"DEM {label}")
         settings = {**s.dem_settings, "dem.grain_diameter_m": d, "dem.dt_factor": dt}
         results[(d, dt)] = run_collapse_case(label, s.scene, settings, ctx.work / label, engine="lammps",
-                                             timeout_s=s.case_timeout_s)
+                                             timeout_s=s.case_timeout_s, resume=ctx.resume)
     finest = min(d for d, _ in s.dem_grid)
     ref_dt = s.dem_default[1] if (finest, s.dem_default[1]) in results else min(dt for d, dt in s.dem_grid if d == finest)
     ref_key = (finest, ref_dt)
@@ -611,8 +613,10 @@ def _skipped(reason):
 
 # ---- the run ----------------------------------------------------------------------------------------
 def run_bench(suite="quick", out_dir="bench", *, dem_reference=None, peer=None, only=None, workers=2,
-              scheduler=None, progress=True, command=None):
+              scheduler=None, progress=True, command=None, resume=False):
     """Run a suite's sections (all, or those in ``only``) and write the outputs; returns bench.json's dict.
+    ``resume``: the convergence studies reuse the cases an earlier bench into the same folder finished
+    with the same command line (:func:`hybridgran.bench_runs.run_collapse_case`).
 
     A section that raises is recorded as ``failed`` with its traceback's last line; the others still run."""
     if suite not in SUITES:
@@ -627,7 +631,7 @@ def run_bench(suite="quick", out_dir="bench", *, dem_reference=None, peer=None, 
     out_dir = Path(out_dir).resolve()
     dem_reference = Path(dem_reference).resolve() if dem_reference is not None else None
     ctx = Context(spec, out_dir, dem_reference=dem_reference, peer=peer, workers=workers, scheduler=scheduler,
-                  progress=progress)
+                  progress=progress, resume=resume)
     ctx.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     meta = {"machine": machine_info(), "versions": versions(),
@@ -693,6 +697,9 @@ def add_cli(subparsers):
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="a Dask scheduler address for the stability sweep, or 'pool' for a process pool "
                              "(default: a Dask local cluster when dask.distributed is installed)")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse the SPH and DEM convergence cases already finished in --out by an earlier "
+                             "bench with the same settings (their recorded wall times are kept)")
     parser.set_defaults(func=_handle)
     return parser
 
@@ -705,6 +712,8 @@ def _command_line(args):
         parts.append("--peer" if args.peer else "--no-peer")
     if args.only:
         parts += ["--only", args.only]
+    if args.resume:
+        parts.append("--resume")
     return " ".join(parts)
 
 
@@ -712,7 +721,7 @@ def _handle(args):
     only = tuple(s.strip() for s in args.only.split(",") if s.strip())
     data = run_bench(args.suite, args.out, dem_reference=args.dem_reference, peer=args.peer, only=only,
                      workers=args.workers, scheduler=args.scheduler,
-                     progress=not os.environ.get("HYBRIDGRAN_QUIET"), command=_command_line(args))
+                     progress=not os.environ.get("HYBRIDGRAN_QUIET"), command=_command_line(args), resume=args.resume)
     failed = [k for k, v in data["sections"].items() if v["status"] == "failed"]
     for name, sec in data["sections"].items():
         print(f"{name}: {sec['status']}" + (f" ({sec['reason']})" if sec["reason"] else "")

@@ -27,10 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.fileio import read_csv, read_json
+from hybridgran.fileio import read_csv, read_json, write_json
 
 ERROR_KEYS = ("err_runout_rel", "err_height_rel", "err_angle_deg", "err_profile_l2")
 REPEAT_STUDY = "reference repeat"   # bench rows of the finest run repeated from perturbed starts
+CASE_RECORD = "bench_case.json"     # how a finished case was run: what ``--resume`` compares
 
 
 @dataclass
@@ -47,6 +48,7 @@ class RunResult:
     profile: tuple | None = None      # (x_m (M,), height_m (M,)) at the last output time
     message: str = ""
     returncode: int | None = None
+    resumed: bool = False             # read back from an earlier bench's finished case (--resume)
 
     @property
     def ok(self):
@@ -128,9 +130,14 @@ def toml_literal(value):
 
 
 def run_collapse_case(label, scene, settings, out_dir, *, engine="sph", law=None, timeout_s=600, threads=None,
-                      extra_args=()):
+                      extra_args=(), resume=False):
     """Run one collapse (``hybridgran collapse`` for engine 'sph', ``hybridgran crosscheck --engine E``
-    otherwise) with ``--set`` settings into ``out_dir``; return a :class:`RunResult`."""
+    otherwise) with ``--set`` settings into ``out_dir``; return a :class:`RunResult`.
+
+    Each finished case leaves ``out_dir/bench_case.json`` (its command line, exit code and wall time).
+    ``resume``: a case whose record holds the same command line and a clean exit is not run again; its
+    result is read back from its outputs with the recorded wall time (a long study stopped part-way
+    goes on where it stopped)."""
     out_dir = Path(out_dir)
     if engine == "sph":
         argv = hybridgran_command("collapse", "--scene", scene, *settings_args(settings), "--out", out_dir)
@@ -141,8 +148,31 @@ def run_collapse_case(label, scene, settings, out_dir, *, engine="sph", law=None
         argv = hybridgran_command("crosscheck", "--engine", engine, "--scene", scene, "--preset", "full",
                                   *settings_args(settings), "--out", out_dir)
     argv += list(extra_args)
+    command = [str(a) for a in argv[1:]] + [f"threads={threads}"]   # not the interpreter's path
+    done = finished_case(out_dir, command) if resume else None
+    if done is not None:
+        log = out_dir / "bench_case.log"
+        text = log.read_text(errors="replace") if log.is_file() else ""
+        result = collect_result(label, out_dir, done["returncode"], done["wall_time_s"], text)
+        result.resumed = True
+        return result
     rc, wall, text = run_child(argv, out_dir, timeout_s, threads=threads)
+    write_json(out_dir / CASE_RECORD, {"command": command, "returncode": rc, "wall_time_s": wall})
     return collect_result(label, out_dir, rc, wall, text)
+
+
+def finished_case(out_dir, command):
+    """The record of a case in ``out_dir`` run with ``command`` that exited cleanly, else None."""
+    path = Path(out_dir) / CASE_RECORD
+    if not path.is_file():
+        return None
+    try:
+        record = read_json(path)
+    except ValueError:
+        return None
+    if record.get("command") != command or record.get("returncode") != 0:
+        return None
+    return record
 
 
 def collect_result(label, out_dir, rc, wall, text):

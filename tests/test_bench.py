@@ -301,3 +301,29 @@ def test_a_skip_change_within_the_reference_spread_is_marked_so():
     rows[0].pop("within_reference_spread")
     mark_within_spread(rows, {**spread, "err_angle_deg": None})   # no spread measured: nothing marked
     assert "within_reference_spread" not in rows[0]
+
+
+def test_resume_reuses_only_a_finished_case_with_the_same_command(tmp_path, monkeypatch):
+    import hybridgran.bench_runs as br
+
+    calls = []
+
+    def fake_child(argv, out_dir, timeout_s, threads=None):
+        calls.append(list(argv))
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "summary.json").write_text(json.dumps({"runout_m": 0.1 + 0.01 * len(calls)}))
+        write_csv(out_dir / "profiles.csv", {"time_s": [1.0, 1.0], "x_m": [0.0, 0.1], "height_m": [0.05, 0.0]})
+        return (1 if "sph.seed=9" in argv else 0), 2.5, ""
+
+    monkeypatch.setattr(br, "run_child", fake_child)
+    case = tmp_path / "case"
+    first = br.run_collapse_case("c", "one-sided", {"sph.spacing_m": 2e-3}, case, resume=True)
+    again = br.run_collapse_case("c", "one-sided", {"sph.spacing_m": 2e-3}, case, resume=True)
+    assert len(calls) == 1 and again.resumed and not first.resumed
+    assert again.wall_time_s == 2.5 and again.summary == first.summary and again.ok
+    br.run_collapse_case("c", "one-sided", {"sph.spacing_m": 2e-3}, case)              # no --resume: runs
+    br.run_collapse_case("c", "one-sided", {"sph.spacing_m": 1e-3}, case, resume=True)  # other settings: runs
+    assert len(calls) == 3
+    br.run_collapse_case("c", "one-sided", {"sph.seed": 9}, case)                       # failed exit
+    br.run_collapse_case("c", "one-sided", {"sph.seed": 9}, case, resume=True)          # is run again
+    assert len(calls) == 5
