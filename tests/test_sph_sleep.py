@@ -5,10 +5,14 @@ import pytest
 
 from hybridgran.scene import load_scene
 from hybridgran.sph.neighbours import NeighbourList
-from hybridgran.sph.sleep import awake_indices, update_sleep
+from hybridgran.sph.sleep import awake_set, dummies_read, update_sleep
 from hybridgran.sph.solver import Run
 
 S = 1e-3
+
+
+def awake(quiet, n_quiet):
+    return awake_set(quiet, n_quiet, np.zeros((len(quiet), 3)))[0]
 
 
 def row_of(n, fast=()):
@@ -25,7 +29,7 @@ def steps(vel, nl, quiet, n_quiet, k):
     changes = 0
     near = np.zeros(n, np.uint8)
     for _ in range(k):
-        changes += update_sleep(n, vel, np.ones((n, 4)), np.ones((n, 2)), nl.nbr, nl.nnb, awake_indices(quiet, n_quiet),
+        changes += update_sleep(n, vel, np.ones((n, 4)), np.ones((n, 2)), nl.nbr, nl.nnb, awake(quiet, n_quiet),
                                 quiet, n_quiet, 1e-3, near)[0]
     return changes
 
@@ -35,13 +39,13 @@ def test_quiet_particles_sleep_after_n_quiet_steps_but_not_beside_a_fast_one():
     pos, vel, nl = row_of(n, fast=[0])
     vel[6, 0] = 5e-4                                     # slow: sleeps all the same
     quiet = np.zeros(n, np.int64)
-    assert steps(vel, nl, quiet, 5, 4) == 0 and len(awake_indices(quiet, 5)) == n
+    assert steps(vel, nl, quiet, 5, 4) == 0 and len(awake(quiet, 5)) == n
     steps(vel, nl, quiet, 5, 1)
     asleep = quiet >= 5
     # particle 0 is fast, 1 and 2 are within two spacings of it: awake; the rest sleep
     assert not asleep[:3].any() and asleep[3:].all()
     assert vel[6, 0] == 0.0                              # a sleeper's velocity is zeroed
-    np.testing.assert_array_equal(awake_indices(quiet, 5), [0, 1, 2])
+    np.testing.assert_array_equal(awake(quiet, 5), [0, 1, 2])
 
 
 def test_a_sleeper_wakes_when_a_neighbour_moves():
@@ -51,7 +55,7 @@ def test_a_sleeper_wakes_when_a_neighbour_moves():
     vel[8, 0] = 0.02                                     # 8 is kicked (by an awake neighbour's push)
     quiet[8] = 0
     assert steps(vel, nl, quiet, 5, 1) == 4              # 6, 7, 9, 10 wake
-    np.testing.assert_array_equal(awake_indices(quiet, 5), [6, 7, 8, 9, 10])
+    np.testing.assert_array_equal(awake(quiet, 5), [6, 7, 8, 9, 10])
 
 
 BED = {"physics.dimension": 2, "column.width_m": 0.05, "column.height_m": 0.04, "sph.spacing_m": 0.0025,
@@ -121,3 +125,51 @@ def test_the_table_gives_rows_to_the_sleepers_an_awake_particle_lists_and_no_oth
     assert nl.fill_rows(np.array([7, 9]), n)
     for i in (7, 9):
         assert set(nl.nbr[i, :nl.nnb[i]]) == set(full.nbr[i, :full.nnb[i]]) and nl.nnb[i] == 4
+
+
+def test_awake_set_flags_a_sleeper_in_tension_and_dummies_read_lists_those_next_to_an_awake_particle():
+    quiet = np.array([0, 7, 9, 2])
+    art = np.zeros((6, 3))
+    art[3, 1] = 1.0   # awake: not a sleeper in tension
+    act, tension = awake_set(quiet, 5, art)
+    np.testing.assert_array_equal(act, [0, 3])
+    assert not tension
+    art[2, 0] = -0.5
+    assert awake_set(quiet, 5, art)[1]
+    # dummies 4 and 5 (nf = 4): 4 lists sleepers 1 and 2 only, 5 lists 2 and the awake 3
+    nbr = np.array([[0, 0], [0, 0], [0, 0], [0, 0], [1, 2], [2, 3]], np.int32)
+    nnb = np.array([0, 0, 0, 0, 2, 2])
+    np.testing.assert_array_equal(dummies_read(4, 6, nbr, nnb, quiet, 5), [5])
+    np.testing.assert_array_equal(dummies_read(4, 6, nbr, nnb, np.zeros(4, np.int64), 5), [4, 5])
+
+
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_the_dummies_left_stale_are_never_read(dimension):
+    """The wall extrapolation skips the dummies with no awake neighbour (Stepper.dummies): a step
+    gives the awake particles the same accelerations as a step that extrapolates every dummy."""
+    settings = {**COLLAPSE, "physics.dimension": dimension}
+    if dimension == 3:   # the quasi-3-D bed of test_sph_quasi3d: 2 mm spacing in a 6 mm channel
+        settings.update({"column.depth_m": 0.006, "sph.spacing_m": 0.002, "column.width_m": 0.04,
+                         "column.height_m": 0.03})
+
+    def settled_half_asleep():
+        run = Run(load_scene("one-sided", settings), progress=False)
+        run.settle()
+        p = run.p
+        run.stepper.enable_sleep(1e-3, 5)
+        far = p.pos[:p.nf, 0] > 0.5 * p.pos[:p.nf, 0].max()   # the outer half sleeps, with the floor under it
+        p.quiet[far] = 5
+        p.vel[:p.nf][far] = 0.0                               # as falling asleep does; its dummies keep stale values
+        return run.stepper, p
+
+    st, p = settled_half_asleep()
+    full, q = settled_half_asleep()
+    full.dummies = lambda q: np.arange(q.nf, len(q.pos), dtype=np.int64)
+    dt = st.time_step(p)
+    skipped = st.dummies(st.neighbours(p))
+    assert 0 < len(skipped) < len(p.pos) - p.nf
+    a = st.step(p, dt)
+    b = full.step(q, dt)
+    act = st.active(a)
+    np.testing.assert_array_equal(a.acc[act], b.acc[act])
+    np.testing.assert_array_equal(a.pos[:a.nf], b.pos[:b.nf])

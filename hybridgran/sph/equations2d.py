@@ -45,12 +45,13 @@ WALL_NORMALS = np.array([[0.0, 1.0], [1.0, 0.0], [-1.0, 0.0]])  # into the granu
 
 
 @numba.njit(**PARALLEL)
-def extrapolate_wall_velocity_2d(pos, vel, rho, nf, nbr, nnb, wall_id, normals, h, rho0):
+def extrapolate_wall_velocity_2d(pos, vel, rho, dummies, nbr, nnb, wall_id, normals, h, rho0):
     """Dummy velocity (Shepard average of the granular neighbours with the wall-normal component
     mirrored and the tangential kept: free slip). The dummy density stays at the bed's initial
-    rho0: an average over loose neighbours would make sigma_w / rho_w^2 blow up."""
-    n = pos.shape[0]
-    for d in numba.prange(nf, n):
+    rho0: an average over loose neighbours would make sigma_w / rho_w^2 blow up. Only the dummies
+    ``dummies`` (those an awake particle reads: :func:`hybridgran.sph.sleep.dummies_read`)."""
+    for k_d in numba.prange(dummies.shape[0]):
+        d = dummies[k_d]
         s = 0.0
         ux = 0.0
         uz = 0.0
@@ -76,11 +77,11 @@ def extrapolate_wall_velocity_2d(pos, vel, rho, nf, nbr, nnb, wall_id, normals, 
 
 
 @numba.njit(**PARALLEL)
-def extrapolate_wall_stress_2d(pos, rho, sig_m, nf, nbr, nnb, h, gx, gz):
+def extrapolate_wall_stress_2d(pos, rho, sig_m, dummies, nbr, nnb, h, gx, gz):
     """Dummy stress (Adami et al. 2012 with the hydrostatic term on the normal components; the
     shear component mirrored)."""
-    n = pos.shape[0]
-    for d in numba.prange(nf, n):
+    for k_d in numba.prange(dummies.shape[0]):
+        d = dummies[k_d]
         s = 0.0
         sxx = 0.0
         syy = 0.0

@@ -60,11 +60,11 @@ def mirror_offset(img, depth):
 
 
 @numba.njit(**PARALLEL)
-def extrapolate_wall_velocity_3d(pos, vel, rho, nf, nbr, nnb, wall_id, normals, h, rho0):
+def extrapolate_wall_velocity_3d(pos, vel, rho, dummies, nbr, nnb, wall_id, normals, h, rho0):
     """Dummy velocity: Shepard average of the granular neighbours, wall-normal component mirrored
-    (free slip); the dummy density stays at rho0 (see the 2-D kernel)."""
-    n = pos.shape[0]
-    for d in numba.prange(nf, n):
+    (free slip); the dummy density stays at rho0; only the dummies ``dummies`` (see the 2-D kernel)."""
+    for k_d in numba.prange(dummies.shape[0]):
+        d = dummies[k_d]
         s = 0.0
         ux = 0.0
         uy = 0.0
@@ -94,13 +94,13 @@ def extrapolate_wall_velocity_3d(pos, vel, rho, nf, nbr, nnb, wall_id, normals, 
 
 
 @numba.njit(**PARALLEL)
-def extrapolate_wall_stress_3d(pos, rho, sig_m, nf, nbr, nnb, wall_id, h, gx, gz):
+def extrapolate_wall_stress_3d(pos, rho, sig_m, dummies, nbr, nnb, wall_id, h, gx, gz):
     """Dummy stress (Adami et al. 2012, hydrostatic term rho_f g.(x_d - x_f) on the normal
     components; the shear components that the wall's reflection reverses are mirrored)."""
-    n = pos.shape[0]
-    for d in numba.prange(nf, n):
+    for k_d in numba.prange(dummies.shape[0]):
+        d = dummies[k_d]
         s = 0.0
-        acc = np.zeros(6)
+        s0 = s1 = s2 = s3 = s4 = s5 = 0.0
         hyd = 0.0
         for k in range(nnb[d]):
             f = nbr[d, k]
@@ -109,14 +109,21 @@ def extrapolate_wall_stress_3d(pos, rho, sig_m, nf, nbr, nnb, wall_id, h, gx, gz
             r = math.sqrt(rx * rx + (pos[d, 1] - pos[f, 1]) ** 2 + rz * rz)
             wv = w3(r, h)
             s += wv
-            for c in range(6):
-                acc[c] += sig_m[f, c] * wv
+            s0 += sig_m[f, 0] * wv
+            s1 += sig_m[f, 1] * wv
+            s2 += sig_m[f, 2] * wv
+            s3 += sig_m[f, 3] * wv
+            s4 += sig_m[f, 4] * wv
+            s5 += sig_m[f, 5] * wv
             hyd += rho[f] * (gx * rx + gz * rz) * wv
         if s > 0.0:
             w = wall_id[d]
-            for c in range(3):
-                sig_m[d, c] = (acc[c] + hyd) / s
-                sig_m[d, 3 + c] = WALL_SHEAR_SIGN[w, c] * acc[3 + c] / s
+            sig_m[d, 0] = (s0 + hyd) / s
+            sig_m[d, 1] = (s1 + hyd) / s
+            sig_m[d, 2] = (s2 + hyd) / s
+            sig_m[d, 3] = WALL_SHEAR_SIGN[w, 0] * s3 / s
+            sig_m[d, 4] = WALL_SHEAR_SIGN[w, 1] * s4 / s
+            sig_m[d, 5] = WALL_SHEAR_SIGN[w, 2] * s5 / s
         else:
             for c in range(6):
                 sig_m[d, c] = 0.0

@@ -17,7 +17,7 @@ of 10 mm, 20 times below the at-rest criterion (1e-4).
 import numba
 import numpy as np
 
-from hybridgran.sph.jit import PARALLEL
+from hybridgran.sph.jit import JIT, PARALLEL
 from hybridgran.sph.neighbours import INDEX_MASK
 
 
@@ -78,6 +78,37 @@ def asleep_mask(quiet, n_quiet):
     return quiet >= n_quiet
 
 
-def awake_indices(quiet, n_quiet):
-    """Indices of the granular particles awake (int64, ascending: the cell-sorted order)."""
-    return np.flatnonzero(~asleep_mask(quiet, n_quiet)).astype(np.int64)
+@numba.njit(**JIT)
+def awake_set(quiet, n_quiet, art):
+    """(indices of the granular particles awake, int64 ascending: the cell-sorted order; whether a
+    sleeper carries artificial stress, which its awake neighbours must then still feel)."""
+    n = quiet.shape[0]
+    out = np.empty(n, np.int64)
+    m = 0
+    tension = False
+    for i in range(n):
+        if quiet[i] < n_quiet:
+            out[m] = i
+            m += 1
+        elif not tension:
+            for a in range(art.shape[1]):
+                if art[i, a] != 0.0:
+                    tension = True
+    return out[:m].copy(), tension
+
+
+@numba.njit(**JIT)
+def dummies_read(nf, n, nbr, nnb, quiet, n_quiet):
+    """Indices of the wall dummies d >= nf with an awake granular particle in their row: the only
+    dummies whose extrapolated velocity and stress an awake particle reads (rows are symmetric; a
+    dummy row holds plain indices of granular particles). The others keep stale values until one of
+    their neighbours wakes, and nothing reads them meanwhile."""
+    out = np.empty(n - nf, np.int64)
+    m = 0
+    for d in range(nf, n):
+        for k in range(nnb[d]):
+            if quiet[nbr[d, k]] < n_quiet:
+                out[m] = d
+                m += 1
+                break
+    return out[:m].copy()

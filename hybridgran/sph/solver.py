@@ -36,7 +36,7 @@ from hybridgran.sph import equations3d as eq3
 from hybridgran.sph.checks import all_sound, first_bad, step_limits
 from hybridgran.sph.constitutive import Kinetic, QuasiStatic, elastic_moduli_table
 from hybridgran.sph.neighbours import NO_SLEEPERS, NeighbourList
-from hybridgran.sph.sleep import asleep_mask, awake_indices, update_sleep
+from hybridgran.sph.sleep import asleep_mask, awake_set, dummies_read, update_sleep
 from hybridgran.sph.smoothing import SUPPORT, w2, w3
 from hybridgran.sph.walls import WALL_NAMES, extrude_over_depth, floor_span, n_layers, wall_particles
 
@@ -250,6 +250,7 @@ class Stepper:
         self.crowded = None       # (particle id, row length, position) of an over-full row, see _watch_crowding
         self.sleep = None         # (v_s m/s, n_quiet steps) once settled particles may sleep
         self._active = None       # indices of the particles awake, rebuilt when that set changes
+        self._dummies = None      # wall dummies an awake particle reads (all without sleep), see dummies
         self._asleep_in_tension = False
         self._rebuild_next = False   # a woken sleeper's row overflowed the table: rebuild before stepping
         self._near = None            # per particle: 1 if an awake mover lists it (sleep.mark_near_moving)
@@ -263,12 +264,23 @@ class Stepper:
     def active(self, p):
         """Indices of the granular particles the step integrates (all of them without sleep)."""
         if self._active is None or (self.sleep is None and len(self._active) != p.nf):
+            self._dummies = None
             if self.sleep is None:
                 self._active = np.arange(p.nf, dtype=np.int64)
             else:
-                self._active = awake_indices(p.quiet, self.sleep[1])
-                self._asleep_in_tension = bool(np.any(p.art[:p.nf][asleep_mask(p.quiet, self.sleep[1])]))
+                self._active, self._asleep_in_tension = awake_set(p.quiet, self.sleep[1], p.art)
         return self._active
+
+    def dummies(self, p):
+        """Indices of the wall dummies whose extrapolated velocity and stress the step needs: those
+        with an awake neighbour (sleep.dummies_read), all of them without sleep."""
+        self.active(p)
+        if self._dummies is None or (self.sleep is None and len(self._dummies) != len(p.pos) - p.nf):
+            if self.sleep is None:
+                self._dummies = np.arange(p.nf, len(p.pos), dtype=np.int64)
+            else:
+                self._dummies = dummies_read(p.nf, len(p.pos), self.nl.nbr, self.nl.nnb, p.quiet, self.sleep[1])
+        return self._dummies
 
     def _update_sleep(self, p, act):
         if self.sleep is None:
@@ -290,6 +302,7 @@ class Stepper:
                 self._active = None
             asleep = NO_SLEEPERS if self.sleep is None else asleep_mask(p.quiet, self.sleep[1]).astype(np.uint8)
             self.nl.build(p.pos, p.nf, asleep)
+            self._dummies = None
             self._rebuild_next = False
             self._watch_crowding(p)
         return p
@@ -348,14 +361,13 @@ class Stepper:
         if s.dim == 3:
             return self._step_3d(p, dt, damping, gx, gz)
         nbr, nnb = self.nl.nbr, self.nl.nnb
-        nf = p.nf
         act = self.active(p)
         self.awake_steps += len(act)
-        eq.extrapolate_wall_velocity_2d(p.pos, p.vel, p.rho, nf, nbr, nnb, p.wall_id, eq.WALL_NORMALS, s.h, s.rho0)
+        eq.extrapolate_wall_velocity_2d(p.pos, p.vel, p.rho, self.dummies(p), nbr, nnb, p.wall_id, eq.WALL_NORMALS, s.h, s.rho0)
         eq.velocity_gradient_2d(p.pos, p.vel, self.volumes(p), act, nbr, nnb, s.h, p.grad)
         n_art = eq.update_stress_2d(act, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
                                     s.law.arrays, s.qs, s.table, s.kin, s.eps_art)
-        eq.extrapolate_wall_stress_2d(p.pos, p.rho, p.sig_m, nf, nbr, nnb, s.h, gx, gz)
+        eq.extrapolate_wall_stress_2d(p.pos, p.rho, p.sig_m, self.dummies(p), nbr, nnb, s.h, gx, gz)
         eq.accelerations_2d(p.pos, p.vel, p.rho, p.mass, p.sig_m, p.art, p.c, act, nbr, nnb, p.wall_id, s.h,
                             s.w_dp, s.alpha, s.beta, gx, gz, n_art > 0 or self._asleep_in_tension, p.acc, p.wall_push)
         eq.kick_drift_2d(act, dt, p.acc, p.vel, p.pos, p.rho, p.sig_m, p.wall_push, s.mu_wall, s.depth_drag,
@@ -366,15 +378,14 @@ class Stepper:
     def _step_3d(self, p, dt, damping, gx, gz):
         s = self.setup
         nbr, nnb = self.nl.nbr, self.nl.nnb
-        nf = p.nf
         w = s.scene.depth_m
         act = self.active(p)
         self.awake_steps += len(act)
-        eq3.extrapolate_wall_velocity_3d(p.pos, p.vel, p.rho, nf, nbr, nnb, p.wall_id, eq3.WALL_NORMALS, s.h, s.rho0)
+        eq3.extrapolate_wall_velocity_3d(p.pos, p.vel, p.rho, self.dummies(p), nbr, nnb, p.wall_id, eq3.WALL_NORMALS, s.h, s.rho0)
         eq3.velocity_gradient_3d(p.pos, p.vel, self.volumes(p), act, nbr, nnb, s.h, w, p.grad)
         n_art = eq3.update_stress_3d(act, p.grad, dt, p.sig_s, p.strain, p.e_acc, p.rho, p.sig_m, p.art, p.c,
                                      s.law.arrays, s.qs, s.table, s.kin, s.eps_art)
-        eq3.extrapolate_wall_stress_3d(p.pos, p.rho, p.sig_m, nf, nbr, nnb, p.wall_id, s.h, gx, gz)
+        eq3.extrapolate_wall_stress_3d(p.pos, p.rho, p.sig_m, self.dummies(p), nbr, nnb, p.wall_id, s.h, gx, gz)
         eq3.accelerations_3d(p.pos, p.vel, p.rho, p.mass, p.sig_m, p.art, p.c, act, nbr, nnb, p.wall_id, s.h,
                              s.w_dp, w, s.alpha, s.beta, gx, gz, n_art > 0 or self._asleep_in_tension, p.acc,
                              p.wall_push)
