@@ -110,20 +110,20 @@ def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path):
     assert on["at_rest"]
 
 
-def test_the_table_gives_rows_to_the_sleepers_an_awake_particle_lists_and_no_others():
+def test_the_table_gives_rows_to_the_awake_only_and_a_woken_sleeper_the_row_of_the_build():
     n = 12
     pos = np.column_stack([(np.arange(n) + 0.5) * S, np.full(n, 0.5 * S)])
     asleep = np.ones(n, np.uint8)
     asleep[:3] = 0                                        # 0, 1, 2 awake
     full = NeighbourList(2.5 * S, 0.0).build(pos, n)
     nl = NeighbourList(2.5 * S, 0.0).build(pos, n, asleep)
-    np.testing.assert_array_equal(nl.nnb[:5], full.nnb[:5])   # 3 and 4 are within 2 spacings of 2
-    assert np.all(nl.nnb[5:] == 0)
-    for i in range(5):
+    np.testing.assert_array_equal(nl.nnb[:3], full.nnb[:3])
+    assert np.all(nl.nnb[3:] == 0)
+    for i in range(3):
         assert set(nl.nbr[i, :nl.nnb[i]]) == set(full.nbr[i, :full.nnb[i]])
-    # a sleeper woken without a row gets the row the build would have given it
-    assert nl.fill_rows(np.array([7, 9]), n)
-    for i in (7, 9):
+    # a sleeper woken gets the row the build would have given it
+    assert nl.fill_rows(np.array([3, 7, 9]), n)
+    for i in (3, 7, 9):
         assert set(nl.nbr[i, :nl.nnb[i]]) == set(full.nbr[i, :full.nnb[i]]) and nl.nnb[i] == 4
 
 

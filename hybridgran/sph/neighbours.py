@@ -1,7 +1,9 @@
 """Cell-list neighbour search (Numba) with a Verlet skin and a fixed-capacity neighbour table.
 
-Points are binned into square cells of side ``r_list = support + skin`` by a counting sort; each
-particle's neighbours are then found in the 3 x 3 surrounding cells. The table ``nbr[i, :nnb[i]]``
+Points are binned into square cells of side ``r_list / CELL_SPLIT`` (``r_list = support + skin``)
+by a counting sort; each particle's neighbours are then found in the (2 CELL_SPLIT + 1)^2 surrounding
+cells: with half-size cells 5 x 5 of them, an area of 6.25 r_list^2 searched instead of the 9 of
+3 x 3 full-size cells (30 % fewer candidate pairs). The table ``nbr[i, :nnb[i]]``
 holds them; like jax-md's neighbour lists it reports overflow (a count larger than the capacity)
 instead of failing, and the Python side enlarges the table and rebuilds. The list stays valid until
 the two largest displacements since the build add up to the skin (:func:`approach_bound`).
@@ -28,6 +30,7 @@ from hybridgran.sph.jit import JIT, PARALLEL
 # (5.4e8 particles; scenes are capped at 5e6) and 2 bits of image
 IMAGE_SHIFT = 29
 INDEX_MASK = (1 << IMAGE_SHIFT) - 1
+CELL_SPLIT = 2   # cells per list radius
 
 
 @numba.njit(**JIT)
@@ -56,7 +59,7 @@ def bin_points_2d(pos, cell_size, lo_x, lo_z, ncx, ncz):
 
 @numba.njit(**JIT)
 def _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr):
-    """Fill row i from the 3 x 3 cells around it; returns its length (may exceed the capacity).
+    """Fill row i from the cells within CELL_SPLIT of its own; returns its length (may exceed the capacity).
     ``depth`` > 0: (N, 3) points between the mirror planes, a moving point's entries encoding the
     image; else (N, 2) points, entries plain indices."""
     cap = nbr.shape[1]
@@ -67,11 +70,11 @@ def _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr):
     k = 0
     moving = i < n_moving
     n_img = 3 if depth > 0.0 and moving else 1
-    for dz in range(-1, 2):
+    for dz in range(-CELL_SPLIT, CELL_SPLIT + 1):
         z = cz + dz
         if z < 0 or z >= ncz:
             continue
-        for dx in range(-1, 2):
+        for dx in range(-CELL_SPLIT, CELL_SPLIT + 1):
             x = cx + dx
             if x < 0 or x >= ncx:
                 continue
@@ -106,28 +109,17 @@ def fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, 
     """Fill nbr (N, capacity) and nnb (N,); returns the largest neighbour count (> capacity: overflow).
     ``depth`` > 0: (N, 3) points between mirror planes, else (N, 2).
 
-    ``asleep`` (n_moving,) or empty: a sleeping particle gets a row only if an awake one lists it (it
-    may be woken before the next build; rows are symmetric), every other sleeper an empty row: it
-    cannot wake before the next build, and nothing reads its row."""
+    ``asleep`` (n_moving,) or empty: a sleeping particle gets an empty row (nothing reads it while it
+    sleeps); one woken before the next build gets its row then, as this build would have filled it
+    (:meth:`NeighbourList.fill_rows`)."""
     n = pos.shape[0]
     r2 = r_list * r_list
     sleeping = asleep.shape[0] > 0
-    halo = np.zeros(n_moving if sleeping else 0, np.uint8)
     for i in numba.prange(n):
         if sleeping and i < n_moving and asleep[i]:
             nnb[i] = 0
-            continue
-        k = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
-        nnb[i] = k
-        if sleeping and i < n_moving:
-            for e in range(min(k, nbr.shape[1])):
-                j = nbr[i, e] & INDEX_MASK
-                if j < n_moving and asleep[j]:
-                    halo[j] = 1
-    if sleeping:
-        for i in numba.prange(n_moving):
-            if halo[i]:
-                nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
+        else:
+            nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
     return nnb.max() if n > 0 else 0
 
 
@@ -173,7 +165,7 @@ class NeighbourList:
         plane = np.ascontiguousarray(pos[:, ::2]) if pos.shape[1] == 3 else pos  # (x, z)
         lo = plane.min(axis=0) - 1e-12
         hi = plane.max(axis=0) + 1e-12
-        size = self.r_list
+        size = self.r_list / CELL_SPLIT
         ncx = max(1, int(math.ceil((hi[0] - lo[0]) / size)))
         ncz = max(1, int(math.ceil((hi[1] - lo[1]) / size)))
         cell, start, order = bin_points_2d(plane, size, lo[0], lo[1], ncx, ncz)
@@ -181,7 +173,7 @@ class NeighbourList:
             if self.nbr is None or self.nbr.shape != (n, self.capacity):
                 self.nbr = np.empty((n, self.capacity), np.int32)
                 self.nnb = np.empty(n, np.int64)
-            most = fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, size, self.mirror_depth, asleep,
+            most = fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, self.r_list, self.mirror_depth, asleep,
                                    self.nbr, self.nnb)
             if most <= self.capacity:
                 break
