@@ -39,6 +39,7 @@ from hybridgran.bench_runs import ERROR_KEYS, REPEAT_STUDY, RunResult, collect_r
 from hybridgran.bench_stability import StabilityGrid
 from hybridgran.errors import InputError
 from hybridgran.fileio import write_json
+from hybridgran.scene import SCHEMA
 
 FORMAT = "hybridgran-bench"
 VERSION = 1
@@ -48,6 +49,8 @@ ROW_FIELDS = ("solver", "study", "label", "resolution", "resolution_unit", "dt_f
               "err_angle_deg_dem", "err_profile_l2_dem", "runout_m", "final_height_m", "angle_of_repose_deg",
               "is_default", "is_reference", "status", "reason", "resumed")
 # What counts as "the same answer" for a skip (and the resolution of the benchmark's comparisons).
+# the scenes' time-step factor (hybridgran.scene): the default the studies mark and sweep around
+DEFAULT_DT_FACTOR = SCHEMA["sph.dt_factor"].default
 TOLERANCE = {"err_runout_rel": 0.02, "err_height_rel": 0.02, "err_angle_deg": 1.0, "err_profile_l2": 0.01}
 
 # The reference's repeats start from the lattice displaced by up to +-REPEAT_DISORDER/2 spacings (a
@@ -74,9 +77,9 @@ class Suite:
     scene: str = "one-sided"
     sph_settings: dict = field(default_factory=dict)     # on top of the scene for every SPH case
     spacings: tuple = ()
-    dt_factors: tuple = (0.6, 0.3)
+    dt_factors: tuple = (DEFAULT_DT_FACTOR, DEFAULT_DT_FACTOR / 2)
     default_spacing: float = 1.23e-3
-    default_dt_factor: float = 0.6
+    default_dt_factor: float = DEFAULT_DT_FACTOR
     reference_repeats: int = 2                            # the finest SPH run again from perturbed starts
     throughput_settings: dict = field(default_factory=dict)
     throughput_steps: int = 100
@@ -100,11 +103,11 @@ SUITES = {
     "smoke": Suite(
         "smoke", "every section at its smallest (development check)",
         sph_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.04, "physics.settle_time_s": 0.01},
-        spacings=(3.0e-3, 2.5e-3, 2.0e-3, 1.5e-3), dt_factors=(0.6, 0.3), default_spacing=2.0e-3,
+        spacings=(3.0e-3, 2.5e-3, 2.0e-3, 1.5e-3), default_spacing=2.0e-3,
         throughput_settings={**QUIET, **PLANE, "sph.spacing_m": 4e-3, "physics.settle_time_s": 0.005},
         throughput_steps=20,
         throughput_spacings=(4e-3,), memory_counts=(2000,), postprocess_frames=(3, 12), postprocess_atoms=100,
-        stability=StabilityGrid(dt_factors=(0.6, 3.0), spacings=(2.5e-3,), aspect_ratios=(2.0,), timeout_s=120),
+        stability=StabilityGrid(dt_factors=(DEFAULT_DT_FACTOR, 3.0), spacings=(2.5e-3,), aspect_ratios=(2.0,), timeout_s=120),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.03, "physics.settle_time_s": 0.01},
         dem_settings={**TINY_DEM, "dem.t_end_s": 0.1}, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.2)),
         dem_default=(1.5e-3, 0.2), reference_repeats=1, case_timeout_s=180),
@@ -112,10 +115,10 @@ SUITES = {
         "quick", "miniature paper bed (20 x 15 mm): 4 resolutions x 2 safety factors, throughput on the paper "
                  "scene, a small stability sweep, skips, post-processor memory, tiny DEM study and overhead",
         sph_settings={**MINI_BED, **QUIET},
-        spacings=(2.5e-3, 1.9e-3, 1.4e-3, 1.0e-3), dt_factors=(0.6, 0.3), default_spacing=1.4e-3,
+        spacings=(2.5e-3, 1.9e-3, 1.4e-3, 1.0e-3), default_spacing=1.4e-3,
         throughput_settings={**QUIET, "physics.settle_time_s": 0.01}, throughput_steps=100,
         throughput_spacings=(1.23e-3,), memory_counts=(20000,), postprocess_frames=(5, 50), postprocess_atoms=300,
-        stability=StabilityGrid(dt_factors=(0.6, 3.0, 30.0), spacings=(2.5e-3,), aspect_ratios=(0.5, 3.0),
+        stability=StabilityGrid(dt_factors=(DEFAULT_DT_FACTOR, 3.0, 30.0), spacings=(2.5e-3,), aspect_ratios=(0.5, 3.0),
                                 packings=(0.55,), stiffness=(4.0,), timeout_s=120),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.08, "physics.settle_time_s": 0.02},
         dem_settings=TINY_DEM, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.2e-3, 0.2)),
@@ -124,7 +127,7 @@ SUITES = {
         "full", "paper bed at 5 resolutions x 2 safety factors, DEM grain size and time step, shear-cell "
                 "particle count and Vs, SPH memory at 1e5 and 1e6 particles, PySPH peer, full stability sweep",
         sph_settings={**QUIET, **PLANE, "sph.t_end_s": 1.0},
-        spacings=(2.46e-3, 1.74e-3, 1.23e-3, 0.87e-3, 0.615e-3), dt_factors=(0.6, 0.3), default_spacing=1.23e-3,
+        spacings=(2.46e-3, 1.74e-3, 1.23e-3, 0.87e-3, 0.615e-3), default_spacing=1.23e-3,
         throughput_settings={**QUIET, "physics.settle_time_s": 0.02}, throughput_steps=500,
         throughput_spacings=(1.23e-3, 0.615e-3), memory_counts=(100_000, 1_000_000), postprocess_frames=(20, 400),
         postprocess_atoms=2000,

@@ -17,7 +17,7 @@ import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 
-SMOKE = {"dt_factors": (0.6, 3.0), "spacings": (2.5e-3,), "aspect_ratios": (2.0,), "packings": (),
+SMOKE = {"dt_factors": (1.0, 3.0), "spacings": (2.5e-3,), "aspect_ratios": (2.0,), "packings": (),
          "stiffness": (), "long_factor": 0.0, "disorder": 0.0, "timeout_s": 120.0}
 
 
