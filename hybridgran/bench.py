@@ -35,10 +35,11 @@ import traceback
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from hybridgran.bench_runs import ERROR_KEYS, REPEAT_STUDY, RunResult, collect_result, deposit_errors, observed_order
+from hybridgran.bench_runs import (CASE_RECORD, ERROR_KEYS, REPEAT_STUDY, RunResult, collect_result, deposit_errors,
+                                   finished_case, observed_order)
 from hybridgran.bench_stability import StabilityGrid
 from hybridgran.errors import InputError
-from hybridgran.fileio import write_json
+from hybridgran.fileio import read_json, write_json
 from hybridgran.scene import SCHEMA
 
 FORMAT = "hybridgran-bench"
@@ -411,16 +412,24 @@ def shear_convergence(ctx):
         return _skipped("not in this suite")
     if not lammps_available():
         return _skipped("LAMMPS (lmp launcher) not installed")
-    runs = {}
+    runs, reused = {}, set()
     for overrides in s.shear_grid:
         cfg = replace(PRESETS["paper"], **overrides)
         label = f"shear_n{cfg.natoms}_vs{cfg.velocity_mps * 1e3:g}mmps"
+        command = ["calibrate", "paper", "settled", json.dumps(overrides, sort_keys=True)]
+        done = finished_case(ctx.work / label, command) if ctx.resume else None
+        if done is not None and (ctx.work / label / "law.json").is_file():
+            ctx.say(f"shear cell {label}: finished by an earlier bench (--resume)")
+            runs[label] = (cfg, read_json(ctx.work / label / "summary.json"), done["wall_time_s"], "")
+            reused.add(label)
+            continue
         ctx.say(f"shear cell {label}")
         start = time.perf_counter()
         try:
             summary = calibrate("paper", ("settled",), ctx.work / label, jobs=1, nprocs=min(2, os.cpu_count() or 1),
                                 progress=False, overrides=overrides)
             runs[label] = (cfg, summary, time.perf_counter() - start, "")
+            write_json(ctx.work / label / CASE_RECORD, {"command": command, "returncode": 0, "wall_time_s": runs[label][2]})
         except Exception as exc:  # noqa: BLE001 - one failed calibration is a row, not the end of the bench
             runs[label] = (cfg, None, time.perf_counter() - start, f"{type(exc).__name__}: {exc}")
     n_paper = PRESETS["paper"].natoms
@@ -437,7 +446,8 @@ def shear_convergence(ctx):
         refs[study] = ref_label
         ref_summary = members[ref_label][1]
         for label, (cfg, summary, wall, why) in members.items():
-            res = RunResult(label, ctx.work / label, "ok" if summary else "failed", wall, message=why)
+            res = RunResult(label, ctx.work / label, "ok" if summary else "failed", wall, message=why,
+                            resumed=label in reused)
             row = make_row("shearcell", f"shear cell {study}", res, key(cfg),
                            "m/s (Vs)" if study == "Vs" else "grains", cfg.dt_factor,
                            is_default=label == f"shear_n{n_paper}_vs{PRESETS['paper'].velocity_mps * 1e3:g}mmps",
@@ -618,8 +628,8 @@ def _skipped(reason):
 def run_bench(suite="quick", out_dir="bench", *, dem_reference=None, peer=None, only=None, workers=2,
               scheduler=None, progress=True, command=None, resume=False):
     """Run a suite's sections (all, or those in ``only``) and write the outputs; returns bench.json's dict.
-    ``resume``: the convergence studies reuse the cases an earlier bench into the same folder finished
-    with the same command line (:func:`hybridgran.bench_runs.run_collapse_case`).
+    ``resume``: the convergence studies (SPH, DEM, shear cell) reuse the cases an earlier bench into
+    the same folder finished with the same settings (:func:`hybridgran.bench_runs.run_collapse_case`).
 
     A section that raises is recorded as ``failed`` with its traceback's last line; the others still run."""
     if suite not in SUITES:
@@ -701,8 +711,8 @@ def add_cli(subparsers):
                         help="a Dask scheduler address for the stability sweep, or 'pool' for a process pool "
                              "(default: a Dask local cluster when dask.distributed is installed)")
     parser.add_argument("--resume", action="store_true",
-                        help="reuse the SPH and DEM convergence cases already finished in --out by an earlier "
-                             "bench with the same settings (their recorded wall times are kept)")
+                        help="reuse the SPH, DEM and shear-cell convergence cases already finished in --out by an "
+                             "earlier bench with the same settings (their recorded wall times are kept)")
     parser.set_defaults(func=_handle)
     return parser
 

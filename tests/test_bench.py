@@ -327,3 +327,33 @@ def test_resume_reuses_only_a_finished_case_with_the_same_command(tmp_path, monk
     br.run_collapse_case("c", "one-sided", {"sph.seed": 9}, case)                       # failed exit
     br.run_collapse_case("c", "one-sided", {"sph.seed": 9}, case, resume=True)          # is run again
     assert len(calls) == 5
+
+
+def test_resume_reuses_a_finished_shear_cell_case(tmp_path, monkeypatch):
+    import shutil
+
+    import hybridgran.bench as bench
+    import hybridgran.engines.lammps as engine
+    import hybridgran.shearcell as shearcell
+    from hybridgran.law import default_law_path
+
+    calls = []
+
+    def fake_calibrate(preset, packings, out, **kw):
+        calls.append(kw["overrides"])
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copy(default_law_path(), out / "law.json")
+        summary = {"wall_time_s": 2.0, "lammps_time_s": 1.5, "packings": {"settled": {"steady_tau_over_P": 0.3}}}
+        (out / "summary.json").write_text(json.dumps(summary))
+        return summary
+
+    monkeypatch.setattr(shearcell, "calibrate", fake_calibrate)
+    monkeypatch.setattr(engine, "lammps_available", lambda: True)
+    grid = ({"velocity_mps": 0.01}, {"velocity_mps": 0.01, "natoms": 3000})
+    suite = SUITES["smoke"].__class__("t", "test", shear_grid=grid)
+    for resume, expected_calls in ((False, 2), (True, 2), (False, 4)):
+        ctx = bench.Context(suite, tmp_path, progress=False, resume=resume)
+        bench.shear_convergence(ctx)
+        assert len(calls) == expected_calls
+        assert [r["resumed"] for r in ctx.rows] == [resume, resume]
+        assert all(r["err_tau_over_p_rel"] == 0.0 for r in ctx.rows)
