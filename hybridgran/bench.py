@@ -93,7 +93,7 @@ class Suite:
     skips: bool = True
     dem_settings: dict = field(default_factory=dict)
     dem_grid: tuple = ()                                  # (grain diameter, dt factor), coarse to fine
-    dem_default: tuple = (1.5e-3, 0.2)
+    dem_default: tuple = (SCHEMA["dem.grain_diameter_m"].default, SCHEMA["dem.dt_factor"].default)  # the scenes'
     dem_overhead: bool = True
     shear_grid: tuple = ()                                # ({ShearPreset overrides}, ...) ; reference first
     peer: bool = False
@@ -111,7 +111,7 @@ SUITES = {
         stability=StabilityGrid(dt_factors=(DEFAULT_DT_FACTOR, 3.0), spacings=(2.5e-3,), aspect_ratios=(2.0,), timeout_s=120),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.03, "physics.settle_time_s": 0.01},
         dem_settings={**TINY_DEM, "dem.t_end_s": 0.1}, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.2)),
-        dem_default=(1.5e-3, 0.2), reference_repeats=1, case_timeout_s=180),
+        reference_repeats=1, case_timeout_s=180),
     "quick": Suite(
         "quick", "miniature paper bed (20 x 15 mm): 4 resolutions x 2 safety factors, throughput on the paper "
                  "scene, a small stability sweep, skips, post-processor memory, tiny DEM study and overhead",
@@ -123,7 +123,7 @@ SUITES = {
                                 packings=(0.55,), stiffness=(4.0,), timeout_s=120),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.08, "physics.settle_time_s": 0.02},
         dem_settings=TINY_DEM, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.2e-3, 0.2)),
-        dem_default=(1.5e-3, 0.2), case_timeout_s=300),
+        case_timeout_s=300),
     "full": Suite(
         "full", "paper bed at 5 resolutions x 2 safety factors, DEM grain size and time step, shear-cell "
                 "particle count and Vs, SPH memory at 1e5 and 1e6 particles, PySPH peer, full stability sweep",
@@ -139,7 +139,6 @@ SUITES = {
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.3},
         dem_settings={"output.vtu": False, "output.figures": False},
         dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.5e-3, 0.1), (1.2e-3, 0.2), (1.0e-3, 0.2)),
-        dem_default=(1.0e-3, 0.2),
         shear_grid=({"velocity_mps": 0.001}, {"velocity_mps": 0.003}, {"velocity_mps": 0.01},
                     {"velocity_mps": 0.01, "natoms": 3000}, {"velocity_mps": 0.01, "natoms": 6000}),
         peer=True, case_timeout_s=3600),
