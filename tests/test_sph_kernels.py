@@ -70,9 +70,17 @@ def test_neighbour_table_matches_brute_force_and_grows():
     for i in range(len(pos)):
         assert set(nl.nbr[i, :nl.nnb[i]].tolist()) == expect[i]
     assert not nl.needs_rebuild(pos, 300)
+    # particle 7 past the displacement bound (0.42 mm > the skin): kept exactly while no pair within
+    # the support is missing from its row, rebuilt once one is
+    row_7 = set(nl.nbr[7, :nl.nnb[7]].tolist())
     moved = pos.copy()
-    moved[7] += 0.3e-3
-    assert nl.needs_rebuild(moved, 300)
+    for step in range(1, 40):
+        moved[7] = pos[7] - step * 0.3e-3          # towards the middle of the box
+        missing = bool(brute_force(moved, 300, nl.r_support)[7] - row_7)
+        assert nl.needs_rebuild(moved, 300) == missing
+        if missing:
+            break
+    assert missing and step > 1
 
 
 def test_corrected_velocity_gradient_is_exact_for_linear_fields():

@@ -14,7 +14,7 @@ from hybridgran.scene import load_scene
 from hybridgran.sph import equations3d as eq3
 from hybridgran.sph.constitutive import (QuasiStatic, elastic_moduli_table, quasi_static_update_2d,
                                          quasi_static_update_3d)
-from hybridgran.sph.neighbours import IMAGE_SHIFT, INDEX_MASK, NeighbourList
+from hybridgran.sph.neighbours import IMAGE_SHIFT, INDEX_MASK, NeighbourList, approach_bound
 from hybridgran.sph.smoothing import SUPPORT
 from hybridgran.sph.solver import Run
 
@@ -44,6 +44,49 @@ def test_mirror_neighbours_match_brute_force():
             d = np.sqrt((pos[i, 0] - pos[:, 0]) ** 2 + (pos[i, 1] - y) ** 2 + (pos[i, 2] - pos[:, 2]) ** 2)
             want |= {(int(j), img) for j in np.nonzero(d < r_list)[0] if not (img == 0 and j == i)}
         assert got == want
+
+
+
+def _pairs_within(pos, r, depth, n_moving):
+    """Every (i, j, image) closer than r, by brute force (the table's definition, dummies included)."""
+    out = set()
+    for img, y in enumerate((pos[:, 1], -pos[:, 1], 2 * depth - pos[:, 1])):
+        d = np.sqrt((pos[:, None, 0] - pos[None, :, 0]) ** 2 + (pos[:, None, 1] - y[None, :]) ** 2
+                    + (pos[:, None, 2] - pos[None, :, 2]) ** 2)
+        for i, j in zip(*np.nonzero(d < r)):
+            if (img == 0 and i == j) or (i >= n_moving and (j >= n_moving or img > 0)):
+                continue
+            out.add((int(i), int(j), img))
+    return out
+
+
+@pytest.mark.parametrize("stream", [True, False])
+def test_exact_validity_check_keeps_a_table_only_while_it_covers_every_pair(stream):
+    """Past the two-largest-displacement bound the table is kept only if no pair within the support
+    is missing (NeighbourList.still_covers), checked against brute force over many moves."""
+    rng = np.random.default_rng(11)
+    depth, support, skin = 5e-3, 2.5e-3, 0.5e-3
+    n, n_wall = 300, 40
+    pos = np.column_stack([rng.uniform(0, 0.02, n + n_wall), rng.uniform(0, depth, n + n_wall),
+                           rng.uniform(0, 0.02, n + n_wall)])
+    pos[n:, 2] = -0.5e-3                                   # a row of fixed points under the bed
+    nl = NeighbourList(support, skin, mirror_depth=depth).build(pos, n)
+    # a stream moves together (the bound trips, the table stays right); or particles scatter
+    movers = np.nonzero(pos[:n, 2] > 0.014)[0]
+    kept_past_bound = 0
+    for _ in range(40):
+        if stream:
+            pos[movers, 0] += 0.06e-3
+        else:
+            pos[movers] += rng.normal(0, 0.05e-3, (len(movers), 3))
+        pos[:n, 1] = np.clip(pos[:n, 1], 0, depth)
+        if nl.needs_rebuild(pos, n):
+            nl.build(pos, n)
+            continue
+        listed = {(i, int(e & INDEX_MASK), int(e >> IMAGE_SHIFT)) for i in range(len(pos)) for e in nl.nbr[i, :nl.nnb[i]]}
+        assert _pairs_within(pos, support, depth, n) <= listed
+        kept_past_bound += approach_bound(pos[:n], nl.anchor, True) > skin
+    assert kept_past_bound > 0 if stream else True
 
 
 def _momentum_setup(n=1500, seed=5):

@@ -5,8 +5,12 @@ by a counting sort; each particle's neighbours are then found in the (2 CELL_SPL
 cells: with half-size cells 5 x 5 of them, an area of 6.25 r_list^2 searched instead of the 9 of
 3 x 3 full-size cells (30 % fewer candidate pairs). The table ``nbr[i, :nnb[i]]``
 holds them; like jax-md's neighbour lists it reports overflow (a count larger than the capacity)
-instead of failing, and the Python side enlarges the table and rebuilds. The list stays valid until
-the two largest displacements since the build add up to the skin (:func:`approach_bound`).
+instead of failing, and the Python side enlarges the table and rebuilds. The list is valid while the
+two largest displacements since the build add up to less than the skin (:func:`approach_bound`);
+past that it is checked exactly before it is rebuilt: a pair missing from the table can have come
+within the support only if one of the two moved more than half the skin, so the rows of those
+particles are compared with their neighbours now (:func:`rows_cover`). A stream sliding over a bed
+at rest keeps its table about twice as long that way: its particles move together.
 
 Rows of wall (dummy) points, i >= n_moving, hold only moving neighbours: dummies only need the
 fluid around them (for the extrapolation of Adami et al. 2012), never each other.
@@ -58,11 +62,12 @@ def bin_points_2d(pos, cell_size, lo_x, lo_z, ncx, ncz):
 
 
 @numba.njit(**JIT)
-def _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr):
-    """Fill row i from the cells within CELL_SPLIT of its own; returns its length (may exceed the capacity).
+def _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, row):
+    """Fill ``row`` (1-D, the capacity long) with point i's neighbours closer than sqrt(r2), found in
+    the cells within CELL_SPLIT of its own; returns their count (may exceed the capacity).
     ``depth`` > 0: (N, 3) points between the mirror planes, a moving point's entries encoding the
     image; else (N, 2) points, entries plain indices."""
-    cap = nbr.shape[1]
+    cap = row.shape[0]
     zc = pos.shape[1] - 1
     c = cell[i]
     cx = c % ncx
@@ -99,7 +104,7 @@ def _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr):
                         dy = pos[i, 1] + pos[j, 1] - 2.0 * depth
                     if d2 + dy * dy < r2:
                         if k < cap:
-                            nbr[i, k] = j | (img << IMAGE_SHIFT)
+                            row[k] = j | (img << IMAGE_SHIFT)
                         k += 1
     return k
 
@@ -119,7 +124,7 @@ def fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, 
         if sleeping and i < n_moving and asleep[i]:
             nnb[i] = 0
         else:
-            nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
+            nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr[i])
     return nnb.max() if n > 0 else 0
 
 
@@ -131,12 +136,52 @@ def fill_rows(rows, pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, 
     most = 0
     for k in numba.prange(rows.shape[0]):
         i = rows[k]
-        nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr)
+        nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr[i])
         most = max(most, nnb[i])
     return most
 
 
+@numba.njit(**JIT)
+def moved_more_than(pos, anchor, distance):
+    """Indices of the points that moved more than ``distance`` since their anchor."""
+    out = np.empty(pos.shape[0], np.int64)
+    m = 0
+    d2 = distance * distance
+    for i in range(pos.shape[0]):
+        s = 0.0
+        for k in range(pos.shape[1]):
+            s += (pos[i, k] - anchor[i, k]) ** 2
+        if s > d2:
+            out[m] = i
+            m += 1
+    return out[:m].copy()
+
+
+@numba.njit(**JIT)
+def rows_cover(rows, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr, nnb, stamp, scratch):
+    """True if each row in ``rows`` lists every point (and mirror image) now closer than sqrt(r2) to
+    its particle; the cells (``cell, start, order``) are of the current positions. ``stamp`` (3 N,
+    int64, zero at first) marks the entries of the row being checked; ``scratch`` (the capacity)."""
+    for t in range(rows.shape[0]):
+        i = rows[t]
+        mark = stamp[0] + t + 1            # stamp[0] keeps the last mark used: never cleared
+        for e in range(nnb[i]):
+            v = nbr[i, e]
+            stamp[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] = mark
+        k = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, scratch)
+        if k > scratch.shape[0]:
+            return False
+        for e in range(k):
+            v = scratch[e]
+            if stamp[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] != mark:
+                stamp[0] += rows.shape[0]
+                return False
+    stamp[0] += rows.shape[0]
+    return True
+
+
 NO_SLEEPERS = np.zeros(0, np.uint8)
+FAST_FRACTION = 0.25   # past this share of particles moved more than half the skin, rebuild outright
 
 
 class NeighbourList:
@@ -198,7 +243,29 @@ class NeighbourList:
             return True
         if n_moving == 0:
             return False
-        return approach_bound(pos[:n_moving], self.anchor, self.mirror_depth > 0.0) > self.skin
+        if approach_bound(pos[:n_moving], self.anchor, self.mirror_depth > 0.0) <= self.skin:
+            return False
+        return not self.still_covers(pos, n_moving)
+
+    def still_covers(self, pos, n_moving):
+        """Whether every pair now within the support is in the table (the exact test behind
+        :meth:`needs_rebuild`): only pairs with a particle that moved more than half the skin can be
+        missing, so only those particles' rows are checked, against a binning of the positions now."""
+        fast = moved_more_than(pos[:n_moving], self.anchor, 0.5 * self.skin)
+        if len(fast) > FAST_FRACTION * n_moving:
+            return False
+        if len(fast) == 0:
+            return True
+        plane = np.ascontiguousarray(pos[:, ::2]) if pos.shape[1] == 3 else pos
+        lo = plane.min(axis=0) - 1e-12
+        size = self.r_list / CELL_SPLIT
+        ncx = max(1, int(math.ceil((plane[:, 0].max() + 1e-12 - lo[0]) / size)))
+        ncz = max(1, int(math.ceil((plane[:, 1].max() + 1e-12 - lo[1]) / size)))
+        cell, start, order = bin_points_2d(plane, size, lo[0], lo[1], ncx, ncz)
+        if getattr(self, "_stamp", None) is None or len(self._stamp) != 3 * len(pos) + 1 or self._stamp[0] > 2 ** 60:
+            self._stamp = np.zeros(3 * len(pos) + 1, np.int64)
+        return rows_cover(fast, pos, n_moving, cell, start, order, ncx, ncz, self.r_support ** 2, self.mirror_depth,
+                          self.nbr, self.nnb, self._stamp, np.empty(self.capacity, np.int32))
 
 
 @numba.njit(**JIT)

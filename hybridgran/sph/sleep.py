@@ -10,9 +10,10 @@ as a neighbour moves faster than v_s. This is the deactivation of rigid-body and
 The state is one counter per particle, ``quiet`` (steps in a row below v_s): asleep when it has
 reached ``n_quiet``. The neighbour table gives a sleeper no row (nothing reads it; the awake rows
 list it, so it is found and woken); one woken gets its row filled as of the last build
-(:meth:`NeighbourList.fill_rows`), so the table stays valid as a whole. v_s defaults to 1 mm/s: a deposit in which every particle moved that fast would
-hold a kinetic energy of v_s^2 / (2 g dz) ~ 5e-6 of the potential energy released by a mean drop dz
-of 10 mm, 20 times below the at-rest criterion (1e-4).
+(:meth:`NeighbourList.fill_rows`), so the table stays valid as a whole. The wall dummies with no
+awake neighbour are not extrapolated (:func:`dummies_read`). v_s defaults to 1 mm/s: a deposit in
+which every particle moved that fast would hold a kinetic energy of v_s^2 / (2 g dz) ~ 5e-6 of the
+potential energy released by a mean drop dz of 10 mm, 20 times below the at-rest criterion (1e-4).
 """
 import numba
 import numpy as np

@@ -5,7 +5,8 @@ and :mod:`hybridgran.sph.equations3d` (the channel's depth resolved, ``dimension
 arithmetic.
 
 One step (symplectic Euler, stress updated with the newest velocity):
-  1. neighbour table (rebuilt when a particle has moved half the skin; particles re-sorted by cell);
+  1. neighbour table (rebuilt when a pair within the support would be missing, see neighbours.py;
+     particles re-sorted by cell);
   2. dummies take the mirrored velocity and density of their granular neighbours;
   3. corrected velocity gradient -> sigma_s, strain, e_acc, rho (continuity) -> momentum stress;
   4. dummies take the extrapolated stress (Adami et al. 2012);
