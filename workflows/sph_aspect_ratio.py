@@ -234,7 +234,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True)
     parser.add_argument("--spacing", type=float, default=2e-3, help="particle spacing, m")
-    parser.add_argument("--t-end", type=float, default=1.5, help="collapse time limit, s (runs stop earlier at rest)")
+    parser.add_argument("--t-end", type=float, default=3.0,
+                        help="collapse time limit, s, as the built-in scenes (runs stop earlier at rest)")
     parser.add_argument("--law", default=None, help="law JSON (default: the embedded law)")
     parser.add_argument("--aspect", type=float, nargs="*", default=list(ASPECT_RATIOS))
     parser.add_argument("--series", nargs="*", default=list(SERIES), choices=list(SERIES))
