@@ -35,8 +35,8 @@ import traceback
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from hybridgran.bench_runs import (CASE_RECORD, ERROR_KEYS, REPEAT_STUDY, RunResult, collect_result, deposit_errors,
-                                   finished_case, observed_order)
+from hybridgran.bench_runs import (ERROR_KEYS, REPEAT_STUDY, RunResult, collect_result, deposit_errors, finished_case,
+                                   observed_order, record_case)
 from hybridgran.bench_stability import StabilityGrid
 from hybridgran.errors import InputError
 from hybridgran.fileio import read_json, write_json
@@ -49,9 +49,9 @@ ROW_FIELDS = ("solver", "study", "label", "resolution", "resolution_unit", "dt_f
               "n_particles", "n_steps", *ERROR_KEYS, "err_runout_rel_dem", "err_height_rel_dem",
               "err_angle_deg_dem", "err_profile_l2_dem", "runout_m", "final_height_m", "angle_of_repose_deg",
               "is_default", "is_reference", "status", "reason", "resumed")
-# What counts as "the same answer" for a skip (and the resolution of the benchmark's comparisons).
 # the scenes' time-step factor (hybridgran.scene): the default the studies mark and sweep around
 DEFAULT_DT_FACTOR = SCHEMA["sph.dt_factor"].default
+# What counts as "the same answer" for a skip (and the resolution of the benchmark's comparisons).
 TOLERANCE = {"err_runout_rel": 0.02, "err_height_rel": 0.02, "err_angle_deg": 1.0, "err_profile_l2": 0.01}
 
 # The reference's repeats start from the lattice displaced by up to +-REPEAT_DISORDER/2 spacings (a
@@ -231,6 +231,7 @@ class Context:
         self.scheduler = scheduler
         self.progress = progress
         self.rows = []
+        self.reference_spread = None   # the SPH study's, once it has run (bench_skips.mark_within_spread)
         self.sections = {}
         self.figures = []
 
@@ -428,7 +429,7 @@ def shear_convergence(ctx):
             summary = calibrate("paper", ("settled",), ctx.work / label, jobs=1, nprocs=min(2, os.cpu_count() or 1),
                                 progress=False, overrides=overrides)
             runs[label] = (cfg, summary, time.perf_counter() - start, "")
-            write_json(ctx.work / label / CASE_RECORD, {"command": command, "returncode": 0, "wall_time_s": runs[label][2]})
+            record_case(ctx.work / label, command, 0, runs[label][2])
         except Exception as exc:  # noqa: BLE001 - one failed calibration is a row, not the end of the bench
             runs[label] = (cfg, None, time.perf_counter() - start, f"{type(exc).__name__}: {exc}")
     n_paper = PRESETS["paper"].natoms

@@ -157,8 +157,13 @@ def run_collapse_case(label, scene, settings, out_dir, *, engine="sph", law=None
         result.resumed = True
         return result
     rc, wall, text = run_child(argv, out_dir, timeout_s, threads=threads)
-    write_json(out_dir / CASE_RECORD, {"command": command, "returncode": rc, "wall_time_s": wall})
+    record_case(out_dir, command, rc, wall)
     return collect_result(label, out_dir, rc, wall, text)
+
+
+def record_case(out_dir, command, returncode, wall_time_s):
+    """Write ``out_dir/bench_case.json``: what :func:`finished_case` compares on ``--resume``."""
+    write_json(Path(out_dir) / CASE_RECORD, {"command": command, "returncode": returncode, "wall_time_s": wall_time_s})
 
 
 def finished_case(out_dir, command):

@@ -140,7 +140,7 @@ def measure_skips(ctx, tolerance):
         rows.append(_pair(ctx, "dem_output_thinning", f"DEM dumps every {out_dt:g} s instead of {out_dt / 5:g} s",
                           {**dem, "dem.output_interval_s": out_dt}, {**dem, "dem.output_interval_s": out_dt / 5},
                           tolerance, engine="lammps", timing="process"))
-    mark_within_spread(rows, getattr(ctx, "reference_spread", None) or {})
+    mark_within_spread(rows, ctx.reference_spread or {})
     flagged = [r["skip"] for r in rows if r.get("changes_answer")]
     return {"rows": rows, "flagged": flagged, "tolerance": tolerance,
             "rule": "a skip whose change exceeds the tolerance on any measure is flagged (changes_answer)"}

@@ -198,6 +198,7 @@ class NeighbourList:
         self.anchor = None
         self.n_builds = 0
         self.cell = None
+        self._stamp = None   # marks of the rows rows_cover checks (kept between calls, never cleared)
 
     @property
     def r_list(self):
@@ -207,13 +208,7 @@ class NeighbourList:
         """(Re)build the table for points pos (N, 2) or (N, 3), the first n_moving of which move;
         ``asleep`` (n_moving,) uint8 marks sleeping particles (:func:`fill_neighbours`)."""
         n = len(pos)
-        plane = np.ascontiguousarray(pos[:, ::2]) if pos.shape[1] == 3 else pos  # (x, z)
-        lo = plane.min(axis=0) - 1e-12
-        hi = plane.max(axis=0) + 1e-12
-        size = self.r_list / CELL_SPLIT
-        ncx = max(1, int(math.ceil((hi[0] - lo[0]) / size)))
-        ncz = max(1, int(math.ceil((hi[1] - lo[1]) / size)))
-        cell, start, order = bin_points_2d(plane, size, lo[0], lo[1], ncx, ncz)
+        cell, start, order, ncx, ncz = self._bin(pos)
         while True:
             if self.nbr is None or self.nbr.shape != (n, self.capacity):
                 self.nbr = np.empty((n, self.capacity), np.int32)
@@ -256,16 +251,20 @@ class NeighbourList:
             return False
         if len(fast) == 0:
             return True
-        plane = np.ascontiguousarray(pos[:, ::2]) if pos.shape[1] == 3 else pos
-        lo = plane.min(axis=0) - 1e-12
-        size = self.r_list / CELL_SPLIT
-        ncx = max(1, int(math.ceil((plane[:, 0].max() + 1e-12 - lo[0]) / size)))
-        ncz = max(1, int(math.ceil((plane[:, 1].max() + 1e-12 - lo[1]) / size)))
-        cell, start, order = bin_points_2d(plane, size, lo[0], lo[1], ncx, ncz)
-        if getattr(self, "_stamp", None) is None or len(self._stamp) != 3 * len(pos) + 1 or self._stamp[0] > 2 ** 60:
+        if self._stamp is None or len(self._stamp) != 3 * len(pos) + 1 or self._stamp[0] > 2 ** 60:
             self._stamp = np.zeros(3 * len(pos) + 1, np.int64)
-        return rows_cover(fast, pos, n_moving, cell, start, order, ncx, ncz, self.r_support ** 2, self.mirror_depth,
+        return rows_cover(fast, pos, n_moving, *self._bin(pos), self.r_support ** 2, self.mirror_depth,
                           self.nbr, self.nnb, self._stamp, np.empty(self.capacity, np.int32))
+
+    def _bin(self, pos):
+        """(cell, start, order, ncx, ncz): the points binned in the x-z plane into cells of r_list / CELL_SPLIT."""
+        plane = np.ascontiguousarray(pos[:, ::2]) if pos.shape[1] == 3 else pos  # (x, z)
+        lo = plane.min(axis=0) - 1e-12
+        hi = plane.max(axis=0) + 1e-12
+        size = self.r_list / CELL_SPLIT
+        ncx = max(1, int(math.ceil((hi[0] - lo[0]) / size)))
+        ncz = max(1, int(math.ceil((hi[1] - lo[1]) / size)))
+        return (*bin_points_2d(plane, size, lo[0], lo[1], ncx, ncz), ncx, ncz)
 
 
 @numba.njit(**JIT)
