@@ -132,7 +132,7 @@ SUITES = {
         throughput_settings={**QUIET, "physics.settle_time_s": 0.02}, throughput_steps=500,
         throughput_spacings=(1.23e-3, 0.615e-3), memory_counts=(100_000, 1_000_000), postprocess_frames=(20, 400),
         postprocess_atoms=2000,
-        stability=StabilityGrid(dt_factors=(0.15, 0.3, 0.6, 1.0, 2.0, 4.0), spacings=(4e-3, 2.5e-3, 1.6e-3, 1.0e-3),
+        stability=StabilityGrid(dt_factors=(0.375, 0.75, 1.5, 2.0, 3.0, 4.0), spacings=(4e-3, 2.5e-3, 1.6e-3, 1.0e-3),
                                 aspect_ratios=(0.5, 1.0, 2.0, 3.0, 4.0), packings=(0.52, 0.57, 0.62),
                                 stiffness=(0.25, 4.0, 16.0), default_spacing=1.6e-3, long_factor=10.0, disorder=0.3,
                                 timeout_s=600),

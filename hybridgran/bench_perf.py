@@ -8,8 +8,12 @@
   the quasi-3-D table with its mirror images). A pair interaction is a moving
   particle and a neighbour closer than the kernel support, counted once per step (however many
   passes over the neighbours a step makes; the table's Verlet skin is not counted). ``sph_vs_bound`` = SPH pair
-  interactions/s over the bound's (target >= 0.5). The same two numbers with the granular particles
-  in random order (the solver's periodic re-sort by cell switched off) show what locality is worth.
+  interactions/s over the bound's (target >= 0.5). Steps and bound sums are timed in alternating
+  blocks (THROUGHPUT_BLOCKS of each) and each side's fastest block counts: on the 2-core development
+  VM the same kernel runs up to 3 x slower for minutes at a time, and one block of each timed one
+  after the other gave ratios from 0.10 to 0.47 on the same code. The same two numbers with the
+  granular particles in random order (the solver's periodic re-sort by cell switched off) show what
+  locality is worth.
 * SPH memory: peak memory per granular particle of a run of N particles, in a child process
   (``ru_maxrss`` growth over the process's footprint after a warm-up run, and tracemalloc's peak of
   the numpy/Python heap).
@@ -31,6 +35,7 @@ import numpy as np
 from hybridgran.bench_runs import child_env, run_child, settings_args
 
 QUIET_OUTPUT = {"output.vtu": False, "output.figures": False, "sph.checkpoint_every": 0}
+THROUGHPUT_BLOCKS = 5   # alternating blocks of steps and of bound sums; each side's fastest counts
 
 
 # ---- SPH throughput ------------------------------------------------------------------------------
@@ -82,9 +87,9 @@ def pairs_in_support(p, nl, h):
     return int(np.count_nonzero(used & (d2 < (SUPPORT * h) ** 2)))
 
 
-def _time_bound(run, p, repeats):
-    """Wall time of ``repeats`` bare density summations over the stepper's current neighbour table
-    (the quasi-3-D one over the same entries, images included, in 3-D)."""
+def _bound_kernel(run, p):
+    """A bare density summation over the stepper's current neighbour table (the quasi-3-D one over
+    the same entries, images included, in 3-D), compiled (cache) before it is returned."""
     from hybridgran.sph.equations2d import summation_density_2d
     from hybridgran.sph.equations3d import summation_density_3d
 
@@ -96,11 +101,28 @@ def _time_bound(run, p, repeats):
     else:
         def bound():
             summation_density_2d(p.pos, p.mass, p.nf, nl.nbr, nl.nnb, h)
-    bound()  # compiled (cache) before timing
-    start = time.perf_counter()
-    for _ in range(repeats):
-        bound()
-    return time.perf_counter() - start
+    bound()
+    return bound
+
+
+def _time_interleaved(run, p, n_steps, blocks=THROUGHPUT_BLOCKS):
+    """Steps and bound sums in ``blocks`` alternating blocks of ``n_steps / blocks`` each; returns
+    (fastest step block, fastest bound block, each scaled to ``n_steps`` calls, s; new p; mean pair
+    count of the step blocks)."""
+    per_block = max(1, n_steps // blocks)
+    step_best = bound_best = math.inf
+    pairs = []
+    for _ in range(blocks):
+        wall, p, n_pairs = _time_steps(run, p, per_block)
+        step_best = min(step_best, wall)
+        pairs.append(n_pairs)
+        bound = _bound_kernel(run, p)   # over the table the steps left
+        start = time.perf_counter()
+        for _ in range(per_block):
+            bound()
+        bound_best = min(bound_best, time.perf_counter() - start)
+    scale = n_steps / per_block
+    return step_best * scale, bound_best * scale, p, float(np.mean(pairs))
 
 
 def step_breakdown(run, p, n_steps):
@@ -172,8 +194,7 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
             for nt in usable:
                 numba.set_num_threads(nt)
                 _time_steps(run, p, 3)
-                wall, p, pairs = _time_steps(run, p, n_steps)
-                bound_wall = _time_bound(run, p, n_steps)
+                wall, bound_wall, p, pairs = _time_interleaved(run, p, n_steps)
                 table = int(run.stepper.nl.nnb[:p.nf].sum())
                 sph_pairs_per_s = pairs * n_steps / wall
                 bound_pairs_per_s = pairs * n_steps / bound_wall
@@ -182,7 +203,7 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
                     "n_wall_particles": int(len(p.pos) - p.nf), "n_steps": n_steps,
                     "pairs_per_step": pairs, "table_entries_per_step": table,
                     "neighbours_per_particle": pairs / max(1, p.nf),
-                    "wall_time_s": wall, "step_time_s": wall / n_steps,
+                    "wall_time_s": wall, "step_time_s": wall / n_steps, "timed_blocks": THROUGHPUT_BLOCKS,
                     "particle_steps_per_s": p.nf * n_steps / wall,
                     "pair_interactions_per_s": sph_pairs_per_s,
                     "bound_wall_time_s": bound_wall, "bound_pair_interactions_per_s": bound_pairs_per_s,

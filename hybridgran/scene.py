@@ -23,7 +23,7 @@ OUTPUT_FIELDS = ("velocity", "packing_fraction", "stress", "strain", "shear_stra
 SPH_FIELDS = {
     "sph.spacing_m": Field(float, lo=0.0, lo_open=True, hi=1.0, help="initial particle spacing"),
     "sph.hfac": Field(float, 1.3, lo=1.0, hi=2.5, help="smoothing length over spacing"),
-    "sph.dt_factor": Field(float, 1.0, lo=0.0, lo_open=True, hi=1000.0, help="time-step safety factor C"),
+    "sph.dt_factor": Field(float, 1.5, lo=0.0, lo_open=True, hi=1000.0, help="time-step safety factor C"),
     "sph.artificial_viscosity": Field(float, 0.1, lo=0.0, hi=10.0, help="Monaghan alpha"),
     "sph.artificial_viscosity_beta": Field(float, 0.0, lo=0.0, hi=10.0, help="Monaghan beta"),
     "sph.artificial_stress": Field(float, 0.3, lo=0.0, hi=2.0, help="Gray et al. epsilon"),

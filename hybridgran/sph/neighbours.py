@@ -38,13 +38,27 @@ CELL_SPLIT = 2   # cells per list radius
 
 
 @numba.njit(**JIT)
-def bin_points_2d(pos, cell_size, lo_x, lo_z, ncx, ncz):
-    """Counting sort of points (N, 2) into cells: (cell of each point, start offsets, sorted order)."""
+def bin_points(pos, cell_size):
+    """Counting sort of points (N, 2) or (N, 3) into square cells in the x-z plane (the first and last
+    columns): (cell of each point, start offsets, sorted order, ncx, ncz). The grid spans the points'
+    extent (found here: numpy's column-wise min/max of a 12,000-point table took 0.5 ms)."""
     n = pos.shape[0]
+    zc = pos.shape[1] - 1
+    lo_x = hi_x = pos[0, 0] if n else 0.0
+    lo_z = hi_z = pos[0, zc] if n else 0.0
+    for i in range(n):
+        lo_x = min(lo_x, pos[i, 0])
+        hi_x = max(hi_x, pos[i, 0])
+        lo_z = min(lo_z, pos[i, zc])
+        hi_z = max(hi_z, pos[i, zc])
+    lo_x -= 1e-12
+    lo_z -= 1e-12
+    ncx = max(1, int(math.ceil((hi_x + 1e-12 - lo_x) / cell_size)))
+    ncz = max(1, int(math.ceil((hi_z + 1e-12 - lo_z) / cell_size)))
     cell = np.empty(n, np.int64)
     for i in range(n):
         cx = int((pos[i, 0] - lo_x) / cell_size)
-        cz = int((pos[i, 1] - lo_z) / cell_size)
+        cz = int((pos[i, zc] - lo_z) / cell_size)
         cx = min(max(cx, 0), ncx - 1)
         cz = min(max(cz, 0), ncz - 1)
         cell[i] = cx + ncx * cz
@@ -58,7 +72,7 @@ def bin_points_2d(pos, cell_size, lo_x, lo_z, ncx, ncz):
     for i in range(n):
         order[fill[cell[i]]] = i
         fill[cell[i]] += 1
-    return cell, start, order
+    return cell, start, order, ncx, ncz
 
 
 @numba.njit(**JIT)
@@ -157,27 +171,35 @@ def moved_more_than(pos, anchor, distance):
     return out[:m].copy()
 
 
-@numba.njit(**JIT)
+@numba.njit(**PARALLEL)
 def rows_cover(rows, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr, nnb, stamp, scratch):
     """True if each row in ``rows`` lists every point (and mirror image) now closer than sqrt(r2) to
-    its particle; the cells (``cell, start, order``) are of the current positions. ``stamp`` (3 N,
-    int64, zero at first) marks the entries of the row being checked; ``scratch`` (the capacity)."""
-    for t in range(rows.shape[0]):
-        i = rows[t]
-        mark = stamp[0] + t + 1            # stamp[0] keeps the last mark used: never cleared
-        for e in range(nnb[i]):
-            v = nbr[i, e]
-            stamp[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] = mark
-        k = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, scratch)
-        if k > scratch.shape[0]:
-            return False
-        for e in range(k):
-            v = scratch[e]
-            if stamp[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] != mark:
-                stamp[0] += rows.shape[0]
-                return False
-    stamp[0] += rows.shape[0]
-    return True
+    its particle; the cells (``cell, start, order``) are of the current positions. The rows are dealt
+    in turn to ``len(stamp)`` chunks run in parallel, each with its own ``stamp[c]`` (3 N + 1 int64,
+    zero at first; marks the entries of the row being checked) and ``scratch[c]`` (the capacity)."""
+    n_chunks = stamp.shape[0]
+    covered = np.ones(n_chunks, np.bool_)
+    for c in numba.prange(n_chunks):
+        marks = stamp[c]
+        for t in range(c, rows.shape[0], n_chunks):
+            i = rows[t]
+            mark = marks[0] + t + 1            # marks[0] keeps the last mark used: never cleared
+            for e in range(nnb[i]):
+                v = nbr[i, e]
+                marks[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] = mark
+            k = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, scratch[c])
+            if k > scratch.shape[1]:
+                covered[c] = False
+                break
+            for e in range(k):
+                v = scratch[c, e]
+                if marks[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] != mark:
+                    covered[c] = False
+                    break
+            if not covered[c]:
+                break
+        marks[0] += rows.shape[0]
+    return covered.all()
 
 
 NO_SLEEPERS = np.zeros(0, np.uint8)
@@ -198,7 +220,7 @@ class NeighbourList:
         self.anchor = None
         self.n_builds = 0
         self.cell = None
-        self._stamp = None   # marks of the rows rows_cover checks (kept between calls, never cleared)
+        self._stamp = None   # per-chunk marks of the rows rows_cover checks (kept between calls, never cleared)
 
     @property
     def r_list(self):
@@ -251,20 +273,15 @@ class NeighbourList:
             return False
         if len(fast) == 0:
             return True
-        if self._stamp is None or len(self._stamp) != 3 * len(pos) + 1 or self._stamp[0] > 2 ** 60:
-            self._stamp = np.zeros(3 * len(pos) + 1, np.int64)
+        chunks = numba.get_num_threads()
+        if self._stamp is None or self._stamp.shape != (chunks, 3 * len(pos) + 1) or self._stamp[:, 0].max() > 2 ** 60:
+            self._stamp = np.zeros((chunks, 3 * len(pos) + 1), np.int64)
         return rows_cover(fast, pos, n_moving, *self._bin(pos), self.r_support ** 2, self.mirror_depth,
-                          self.nbr, self.nnb, self._stamp, np.empty(self.capacity, np.int32))
+                          self.nbr, self.nnb, self._stamp, np.empty((chunks, self.capacity), np.int32))
 
     def _bin(self, pos):
         """(cell, start, order, ncx, ncz): the points binned in the x-z plane into cells of r_list / CELL_SPLIT."""
-        plane = np.ascontiguousarray(pos[:, ::2]) if pos.shape[1] == 3 else pos  # (x, z)
-        lo = plane.min(axis=0) - 1e-12
-        hi = plane.max(axis=0) + 1e-12
-        size = self.r_list / CELL_SPLIT
-        ncx = max(1, int(math.ceil((hi[0] - lo[0]) / size)))
-        ncz = max(1, int(math.ceil((hi[1] - lo[1]) / size)))
-        return (*bin_points_2d(plane, size, lo[0], lo[1], ncx, ncz), ncx, ncz)
+        return bin_points(pos, self.r_list / CELL_SPLIT)
 
 
 @numba.njit(**JIT)
