@@ -3,7 +3,8 @@
 ``JIT`` for serial kernels, ``PARALLEL`` (the same plus ``parallel=True``) for the per-particle
 ``prange`` loops: gather form, each particle sums over its own neighbours and writes only its own
 row, so no atomics are needed. ``cache=True`` keeps compiled kernels on disk between runs. Run with
-``NUMBA_DISABLE_JIT=1`` for tracebacks; ``$HYBRIDGRAN_THREADS`` sets the thread count.
+``NUMBA_DISABLE_JIT=1`` for tracebacks; ``$HYBRIDGRAN_THREADS`` sets the thread count. The threading
+layer is GNU OpenMP where Numba finds it (below).
 
 Numba invalidates a cached kernel only when *its own* source file changes, not when a function it
 calls in another module does (the law's Numba form, the constitutive update): a kernel would keep
@@ -14,6 +15,16 @@ before any kernel is loaded.
 import hashlib
 import os
 from pathlib import Path
+
+import numba.core.config
+
+# GNU OpenMP before TBB: its threads spin between the ~10 short parallel kernels of a step, where TBB's
+# sleep and must be woken for each; the paper bed came to rest in 35 and 35 s against 62 and 42 s with
+# TBB and 60 and 60 s with the workqueue (alternating runs, 2 cores). NUMBA_THREADING_LAYER(_PRIORITY)
+# still decide when set.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp tbb workqueue")
+    numba.core.config.reload_config()
 
 # LLVM's fast-math flags that let it fuse multiply-adds, use reciprocals and reorder the pair sums
 # (vectorised); not 'nnan'/'ninf': the blow-up checks must still see NaN and inf.
