@@ -170,8 +170,8 @@ class CollapseRecorder:
         name = f"frames/frame_{self.n_frames:05d}.vtu"
         mesh = meshio.Mesh(points, [("vertex", np.arange(len(points)).reshape(-1, 1))], point_data=fields)
         with atomic_path(self.out_dir / name) as tmp:
-            # raw binary: meshio's default zlib took 56 ms a frame of 9,360 particles (7 ms without), a
-            # quarter of the paper bed's run over ~200 frames, for files 24 % smaller
+            # raw binary: meshio's default zlib took 56 ms a frame of 9,360 particles (7 ms without),
+            # ~11 s over the paper bed's 207 frames, for files 24 % smaller
             meshio.write(tmp, mesh, file_format="vtu", compression=None)
         self.pvd.append((time_s, name))
         self._write_pvd()
