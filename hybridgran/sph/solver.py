@@ -49,7 +49,7 @@ GUARD_DISTANCE = 0.25      # non-penetration guard: closest approach to a wall f
 RESORT_EVERY = 10          # neighbour-table builds between cell re-sorts
 SETTLE_KE_RATIO = 1e-7     # settled: KE below this fraction of the bed's potential energy
 SETTLE_RAMP = 0.5          # fraction of settle_time_s over which gravity is ramped up
-PARALLEL_MIN_PARTICLES = 6000   # granular particles from which the kernels run on every thread
+PARALLEL_MIN_PARTICLES = 1000   # granular particles from which the kernels run on every thread
 CROWDING_FACTOR = 4.0      # a neighbour row this many times the settled bed's: particles clumping
 AT_REST_MIN_TIME_S = 0.02  # no at-rest verdict before this (KE and released PE are both ~0 at t = 0)
 AT_REST_HOLD_S = 0.05      # ... and the criterion must hold this long (a slowly starting slide is not rest)
@@ -468,10 +468,11 @@ def thread_count(n_particles):
     """Numba threads for a run of ``n_particles`` granular particles: $HYBRIDGRAN_THREADS if set,
     else every thread Numba has from PARALLEL_MIN_PARTICLES up, else one.
 
-    Measured on the 2-core development machine with the other core idle: the quasi-3-D paper scene
-    (9360 particles, ~110 neighbour entries each) steps in 37 ms on one thread and 24 ms on two; the
-    2-D scene (3120 particles, ~30 entries) was slower on two (thread wake-up and barrier costs of
-    six kernel launches a step against ~1 ms of work each)."""
+    Measured on the 2-core development machine on GNU OpenMP (sph/jit.py), alternating runs: the
+    quick quasi-3-D bed of `hybridgran run` (2,376 particles) to rest in 4.3-4.6 s on two threads
+    against 6.6 s on one; the 2-D paper bed (3,120 particles) to 0.5 s in 1.45-1.51 s against 1.92 s;
+    a 154-particle bed the same on both (0.45-0.52 s). On TBB two threads had been slower below ~6,000
+    particles (their wake-up at each of a step's kernel launches)."""
     import numba
 
     env = os.environ.get("HYBRIDGRAN_THREADS")
