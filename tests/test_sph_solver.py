@@ -256,3 +256,23 @@ def test_a_slope_below_the_laws_friction_angle_stands_and_one_above_it_flows():
     assert low_dx < 0.25 and low_ke < 1e-2
     high_dx, _, _ = _tilted_bed(50.0)
     assert high_dx > 1.0
+
+
+@pytest.mark.slow
+def test_a_run_that_compiles_the_kernels_equals_one_that_loads_them(tmp_path):
+    """The same scene run in a process that compiles the kernels (an empty Numba cache) and in one
+    that loads them from that cache gives bit-identical profiles (a per-entry ``w3(r, h)`` once
+    made the two differ by an ulp, and the deposits by round-off chaos)."""
+    import os
+    import subprocess
+    import sys
+
+    script = ("from hybridgran.scene import load_scene\nfrom hybridgran.sph.solver import run_collapse\n"
+              "import sys\nrun_collapse(load_scene('one-sided', {'column.width_m': 0.02, 'column.height_m': 0.015, "
+              "'domain.length_m': 0.08, 'physics.settle_time_s': 0.03, 'sph.t_end_s': 0.1, 'output.vtu': False, "
+              "'output.figures': False}), out_dir=sys.argv[1], progress=False)\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    for run in ("compiled", "cached"):
+        subprocess.run([sys.executable, "-c", script, str(tmp_path / run)], env=env, check=True, timeout=600)
+    compiled, cached = ((tmp_path / run / "profiles.csv").read_bytes() for run in ("compiled", "cached"))
+    assert compiled == cached

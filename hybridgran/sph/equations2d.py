@@ -37,7 +37,7 @@ import numpy as np
 
 from hybridgran.sph.constitutive import collisional_pressure_viscosity, quasi_static_update_2d
 from hybridgran.sph.jit import JIT, PARALLEL
-from hybridgran.sph.smoothing import support_factor, w2, wendland2_gradient_factor
+from hybridgran.sph.smoothing import support_factor, w2, wendland_shape, wendland2_gradient_factor
 
 FLOOR, LEFT, RIGHT = 0, 1, 2
 M_EIG_MIN = 0.2  # full support: M = I; flat free surface: M = I/2; square corner: 0.28
@@ -50,6 +50,8 @@ def extrapolate_wall_velocity_2d(pos, vel, rho, dummies, nbr, nnb, wall_id, norm
     mirrored and the tangential kept: free slip). The dummy density stays at the bed's initial
     rho0: an average over loose neighbours would make sigma_w / rho_w^2 blow up. Only the dummies
     ``dummies`` (those an awake particle reads: :func:`hybridgran.sph.sleep.dummies_read`)."""
+    w0 = w2(0.0, h)
+    inv_h = 1.0 / h
     for k_d in numba.prange(dummies.shape[0]):
         d = dummies[k_d]
         s = 0.0
@@ -58,7 +60,7 @@ def extrapolate_wall_velocity_2d(pos, vel, rho, dummies, nbr, nnb, wall_id, norm
         for k in range(nnb[d]):
             f = nbr[d, k]
             r = math.sqrt((pos[d, 0] - pos[f, 0]) ** 2 + (pos[d, 1] - pos[f, 1]) ** 2)
-            wv = w2(r, h)
+            wv = w0 * wendland_shape(r * inv_h)
             s += wv
             ux += vel[f, 0] * wv
             uz += vel[f, 1] * wv
@@ -80,6 +82,8 @@ def extrapolate_wall_velocity_2d(pos, vel, rho, dummies, nbr, nnb, wall_id, norm
 def extrapolate_wall_stress_2d(pos, rho, sig_m, dummies, nbr, nnb, h, gx, gz):
     """Dummy stress (Adami et al. 2012 with the hydrostatic term on the normal components; the
     shear component mirrored)."""
+    w0 = w2(0.0, h)
+    inv_h = 1.0 / h
     for k_d in numba.prange(dummies.shape[0]):
         d = dummies[k_d]
         s = 0.0
@@ -92,7 +96,7 @@ def extrapolate_wall_stress_2d(pos, rho, sig_m, dummies, nbr, nnb, h, gx, gz):
             f = nbr[d, k]
             rx = pos[d, 0] - pos[f, 0]
             rz = pos[d, 1] - pos[f, 1]
-            wv = w2(math.sqrt(rx * rx + rz * rz), h)
+            wv = w0 * wendland_shape(math.sqrt(rx * rx + rz * rz) * inv_h)
             s += wv
             sxx += sig_m[f, 0] * wv
             syy += sig_m[f, 1] * wv
@@ -372,12 +376,13 @@ def summation_density_2d(pos, mass, nf, nbr, nnb, h):
     """rho_i = sum_j m_j W_ij (+ self) over all neighbours (walls included): a diagnostic."""
     out = np.empty(nf)
     w0 = w2(0.0, h)
+    inv_h = 1.0 / h
     for i in numba.prange(nf):
         s = mass[i] * w0
         for k in range(nnb[i]):
             j = nbr[i, k]
             r = math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2)
-            s += mass[j] * w2(r, h)
+            s += mass[j] * w0 * wendland_shape(r * inv_h)
         out[i] = s
     return out
 
@@ -388,12 +393,13 @@ def shepard_density_2d(pos, rho, mass, nf, nbr, nnb, h, out):
     out_i = sum_j m_j W_ij / sum_j (m_j / rho_j) W_ij over i itself and its neighbours (dummies
     included). Exact for a uniform state and at a free surface; an isolated particle keeps its own."""
     w0 = w2(0.0, h)
+    inv_h = 1.0 / h
     for i in numba.prange(nf):
         num = mass[i] * w0
         den = mass[i] / rho[i] * w0
         for k in range(nnb[i]):
             j = nbr[i, k]
-            wv = w2(math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2), h)
+            wv = w0 * wendland_shape(math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2) * inv_h)
             num += mass[j] * wv
             den += mass[j] / rho[j] * wv
         out[i] = num / den

@@ -33,7 +33,7 @@ import numpy as np
 from hybridgran.sph.constitutive import collisional_pressure_viscosity, quasi_static_update_3d
 from hybridgran.sph.jit import JIT, PARALLEL
 from hybridgran.sph.neighbours import IMAGE_SHIFT, INDEX_MASK
-from hybridgran.sph.smoothing import support_factor, w3, wendland3_gradient_factor
+from hybridgran.sph.smoothing import support_factor, w3, wendland_shape, wendland3_gradient_factor
 
 M_EIG_MIN = 0.2  # as in 2-D: full support M = I, a flat free surface M = diag(1, 1, 1/2)
 WALL_NORMALS = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])  # into the granular domain
@@ -63,6 +63,8 @@ def mirror_offset(img, depth):
 def extrapolate_wall_velocity_3d(pos, vel, rho, dummies, nbr, nnb, wall_id, normals, h, rho0):
     """Dummy velocity: Shepard average of the granular neighbours, wall-normal component mirrored
     (free slip); the dummy density stays at rho0; only the dummies ``dummies`` (see the 2-D kernel)."""
+    w0 = w3(0.0, h)
+    inv_h = 1.0 / h
     for k_d in numba.prange(dummies.shape[0]):
         d = dummies[k_d]
         s = 0.0
@@ -72,7 +74,7 @@ def extrapolate_wall_velocity_3d(pos, vel, rho, dummies, nbr, nnb, wall_id, norm
         for k in range(nnb[d]):
             f = nbr[d, k]
             r = math.sqrt((pos[d, 0] - pos[f, 0]) ** 2 + (pos[d, 1] - pos[f, 1]) ** 2 + (pos[d, 2] - pos[f, 2]) ** 2)
-            wv = w3(r, h)
+            wv = w0 * wendland_shape(r * inv_h)
             s += wv
             ux += vel[f, 0] * wv
             uy += vel[f, 1] * wv
@@ -97,6 +99,8 @@ def extrapolate_wall_velocity_3d(pos, vel, rho, dummies, nbr, nnb, wall_id, norm
 def extrapolate_wall_stress_3d(pos, rho, sig_m, dummies, nbr, nnb, wall_id, h, gx, gz):
     """Dummy stress (Adami et al. 2012, hydrostatic term rho_f g.(x_d - x_f) on the normal
     components; the shear components that the wall's reflection reverses are mirrored)."""
+    w0 = w3(0.0, h)
+    inv_h = 1.0 / h
     for k_d in numba.prange(dummies.shape[0]):
         d = dummies[k_d]
         s = 0.0
@@ -107,7 +111,7 @@ def extrapolate_wall_stress_3d(pos, rho, sig_m, dummies, nbr, nnb, wall_id, h, g
             rx = pos[d, 0] - pos[f, 0]
             rz = pos[d, 2] - pos[f, 2]
             r = math.sqrt(rx * rx + (pos[d, 1] - pos[f, 1]) ** 2 + rz * rz)
-            wv = w3(r, h)
+            wv = w0 * wendland_shape(r * inv_h)
             s += wv
             s0 += sig_m[f, 0] * wv
             s1 += sig_m[f, 1] * wv
@@ -451,6 +455,7 @@ def summation_density_3d(pos, mass, nf, nbr, nnb, h, depth):
     """rho_i = sum_j m_j W_ij (+ self) over all neighbour entries (walls and images included)."""
     out = np.empty(nf)
     w0 = w3(0.0, h)
+    inv_h = 1.0 / h
     for i in numba.prange(nf):
         s = mass[i] * w0
         for k in range(nnb[i]):
@@ -458,7 +463,7 @@ def summation_density_3d(pos, mass, nf, nbr, nnb, h, depth):
             j = e & INDEX_MASK
             dy = pos[i, 1] - image_y(pos[j, 1], e >> IMAGE_SHIFT, depth)
             r = math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + dy * dy + (pos[i, 2] - pos[j, 2]) ** 2)
-            s += mass[j] * w3(r, h)
+            s += mass[j] * w0 * wendland_shape(r * inv_h)
         out[i] = s
     return out
 
@@ -467,6 +472,7 @@ def summation_density_3d(pos, mass, nf, nbr, nnb, h, depth):
 def shepard_density_3d(pos, rho, mass, nf, nbr, nnb, h, depth, out):
     """The Shepard-filtered bulk density of :func:`equations2d.shepard_density_2d`, images included."""
     w0 = w3(0.0, h)
+    inv_h = 1.0 / h
     for i in numba.prange(nf):
         num = mass[i] * w0
         den = mass[i] / rho[i] * w0
@@ -474,7 +480,7 @@ def shepard_density_3d(pos, rho, mass, nf, nbr, nnb, h, depth, out):
             e = nbr[i, k]
             j = e & INDEX_MASK
             dy = pos[i, 1] - image_y(pos[j, 1], e >> IMAGE_SHIFT, depth)
-            wv = w3(math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + dy * dy + (pos[i, 2] - pos[j, 2]) ** 2), h)
+            wv = w0 * wendland_shape(math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + dy * dy + (pos[i, 2] - pos[j, 2]) ** 2) * inv_h)
             num += mass[j] * wv
             den += mass[j] / rho[j] * wv
         out[i] = num / den

@@ -59,6 +59,18 @@ def dw3(r, h):
 
 
 @numba.njit(**JIT)
+def wendland_shape(q):
+    """(1 - q/2)^4 (2q + 1), zero for q >= 2: W(r) = W(0) wendland_shape(r / h) in 2-D and 3-D.
+
+    The loops that need W call this with W(0) and 1/h hoisted out: a ``w2(r, h)``/``w3(r, h)`` per
+    entry compiled to code that differed by an ulp between a process that compiled the kernels and
+    one that loaded them from Numba's cache (the normalisation reassociated differently), and the
+    first run after an install then took another round-off path than the later ones."""
+    t = max(1.0 - 0.5 * q, 0.0)
+    return t * t * t * t * (2.0 * q + 1.0)
+
+
+@numba.njit(**JIT)
 def support_factor(rr2, inv_h):
     """t = max(1 - q/2, 0) at squared distance rr2, q = r/h: zero outside the support, so a pair
     loop needs no branch for the entries of a Verlet skin."""
