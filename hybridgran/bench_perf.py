@@ -13,7 +13,9 @@
   VM the same kernel runs up to 3 x slower for minutes at a time, and one block of each timed one
   after the other gave ratios from 0.10 to 0.47 on the same code. The same two numbers with the
   granular particles in random order (the solver's periodic re-sort by cell switched off) show what
-  locality is worth.
+  locality is worth. The step breakdown (per kernel, at the most threads) adds
+  ``pair_loops_cap_sph_vs_bound``: a bound sum over the time of the step's two pair loops alone, the
+  ratio a step would reach if the law update, the table builds and the rest cost nothing.
 * SPH memory: peak memory per granular particle of a run of N particles, in a child process
   (``ru_maxrss`` growth over the process's footprint after a warm-up run, and tracemalloc's peak of
   the numpy/Python heap).
@@ -36,6 +38,9 @@ from hybridgran.bench_runs import child_env, run_child, settings_args
 
 QUIET_OUTPUT = {"output.vtu": False, "output.figures": False, "sph.checkpoint_every": 0}
 THROUGHPUT_BLOCKS = 5   # alternating blocks of steps and of bound sums; each side's fastest counts
+# the step's two passes over the neighbour table (velocity gradient, momentum equation): the step
+# breakdown's bound time over theirs is the sph_vs_bound a step of these two loops alone would have
+PAIR_LOOP_KERNELS = ("velocity_gradient_", "accelerations_")
 
 
 # ---- SPH throughput ------------------------------------------------------------------------------
@@ -167,6 +172,17 @@ def step_breakdown(run, p, n_steps):
     return per_step, wall / n_steps, p
 
 
+def _fastest_bound_sum(run, p, repeats=10):
+    """Seconds of the fastest of ``repeats`` bound sums over the stepper's current table."""
+    bound = _bound_kernel(run, p)
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        bound()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
 def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=20, unsorted=True, seed=1):
     """Throughput of the SPH step against the bare-kernel bound (module docstring). Returns a dict
     with one entry per (order, threads) in ``rows``."""
@@ -218,9 +234,13 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
         p = solver.reorder(p, np.argsort(run.stepper.nl.cell[:p.nf], kind="stable")) if unsorted else p
         run.stepper.nl.build(p.pos, p.nf)
         per_kernel, step_s, p = step_breakdown(run, p, max(10, n_steps // 2))
+        bound_s = _fastest_bound_sum(run, p)
+        loops_s = sum(v for k, v in per_kernel.items() if k.split(".")[-1].startswith(PAIR_LOOP_KERNELS))
         breakdown = {"threads": max_threads, "step_time_s": step_s, "per_step_s": per_kernel,
                      "share": {k: v / step_s for k, v in per_kernel.items()},
-                     "python_between_calls_share": 1.0 - sum(per_kernel.values()) / step_s}
+                     "python_between_calls_share": 1.0 - sum(per_kernel.values()) / step_s,
+                     "bound_sum_s": bound_s, "pair_loops_s": loops_s,
+                     "pair_loops_cap_sph_vs_bound": bound_s / loops_s if loops_s > 0 else None}
     except Exception as exc:  # noqa: BLE001 - a diagnostic only
         breakdown = {"reason": f"{type(exc).__name__}: {exc}"}
     try:

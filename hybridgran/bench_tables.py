@@ -140,6 +140,10 @@ def readme_table(data):
             top = sorted(share.items(), key=lambda kv: -kv[1])[:3]
             lines.append(f"| SPH step time by kernel ({size['rows'][0]['n_particles']} particles) | "
                          + ", ".join(f"{k.split('.')[-1]} {v:.0%}" for k, v in top) + " | |")
+        cap = (size.get("step_breakdown") or {}).get("pair_loops_cap_sph_vs_bound")
+        if cap is not None:
+            lines.append(f"| sph_vs_bound of the two pair loops alone ({size['rows'][0]['n_particles']} particles, "
+                         f"{size['step_breakdown']['threads']} thread(s)) | {cap:.2f} | |")
     peer = tp.get("peer") or {}
     if peer.get("status") == "ok":
         lines.append(f"| PySPH {peer.get('version')} 2-D dam break, {peer.get('n_particles')} particles, 1 thread: "

@@ -243,6 +243,11 @@ def test_quick_sections_content(quick):
     assert 1 in threads
     for r in tp:
         assert r["pair_interactions_per_s"] > 0 and r["bound_pair_interactions_per_s"] > 0 and r["sph_vs_bound"] > 0
+    bd = data["throughput"]["sizes"][0]["step_breakdown"]
+    # the two pair loops are part of the step (exclusive times of the same steps) and both were seen
+    assert 0 < bd["pair_loops_s"] < bd["step_time_s"] and bd["bound_sum_s"] > 0
+    assert len([k for k in bd["per_step_s"] if k.split(".")[-1].startswith(("velocity_gradient_", "accelerations_"))]) == 2
+    assert bd["pair_loops_cap_sph_vs_bound"] == pytest.approx(bd["bound_sum_s"] / bd["pair_loops_s"])
     peer = data["throughput"]["peer"]
     assert peer["status"] in ("ok", "skipped", "unavailable") and (peer["status"] == "ok" or peer["reason"])
     for r in data["memory"]["sph"] + data["memory"]["sph_3d"]:
