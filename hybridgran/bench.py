@@ -35,7 +35,7 @@ import traceback
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from hybridgran.bench_runs import (ERROR_KEYS, REPEAT_STUDY, RunResult, collect_result, deposit_errors, finished_case,
+from hybridgran.bench_runs import (ERROR_KEYS, REPEAT_DISORDER, REPEAT_STUDY, RunResult, collect_result, deposit_errors, finished_case,
                                    observed_order, record_case)
 from hybridgran.bench_stability import StabilityGrid
 from hybridgran.errors import InputError
@@ -53,11 +53,6 @@ ROW_FIELDS = ("solver", "study", "label", "resolution", "resolution_unit", "dt_f
 DEFAULT_DT_FACTOR = SCHEMA["sph.dt_factor"].default
 # What counts as "the same answer" for a skip (and the resolution of the benchmark's comparisons).
 TOLERANCE = {"err_runout_rel": 0.02, "err_height_rel": 0.02, "err_angle_deg": 1.0, "err_profile_l2": 0.01}
-
-# The reference's repeats start from the lattice displaced by up to +-REPEAT_DISORDER/2 spacings (a
-# perturbation far below any physical scale): how far they land from the reference is the spread
-# that round-off alone gives the deposit; errors below it are not resolved by the study.
-REPEAT_DISORDER = 1e-3
 
 # The resolution, time-step and stability sweeps run the 2-D form (side-wall drag): their coarse
 # spacings are wider than three particle layers across the 5 mm channel allow in quasi-3-D. The
@@ -91,6 +86,8 @@ class Suite:
     stability: StabilityGrid = None
     stability_settings: dict = field(default_factory=dict)
     skips: bool = True
+    skip_repeats: int = 2                                 # alternating timed runs with / without each skip
+    skip_spread_repeats: int = 4                          # the skips' baseline again from perturbed starts
     dem_settings: dict = field(default_factory=dict)
     dem_grid: tuple = ()                                  # (grain diameter, dt factor), coarse to fine
     dem_default: tuple = (SCHEMA["dem.grain_diameter_m"].default, SCHEMA["dem.dt_factor"].default)  # the scenes'
@@ -111,7 +108,7 @@ SUITES = {
         stability=StabilityGrid(dt_factors=(DEFAULT_DT_FACTOR, 3.0), spacings=(2.5e-3,), aspect_ratios=(2.0,), timeout_s=120),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.03, "physics.settle_time_s": 0.01},
         dem_settings={**TINY_DEM, "dem.t_end_s": 0.1}, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.2)),
-        reference_repeats=1, case_timeout_s=180),
+        reference_repeats=1, skip_repeats=1, skip_spread_repeats=1, case_timeout_s=180),
     "quick": Suite(
         "quick", "miniature paper bed (20 x 15 mm): 4 resolutions x 2 safety factors, throughput on the paper "
                  "scene, a small stability sweep, skips, post-processor memory, tiny DEM study and overhead",
@@ -123,7 +120,7 @@ SUITES = {
                                 packings=(0.55,), stiffness=(4.0,), timeout_s=120),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.08, "physics.settle_time_s": 0.02},
         dem_settings=TINY_DEM, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.2e-3, 0.2)),
-        case_timeout_s=300),
+        skip_repeats=3, skip_spread_repeats=2, case_timeout_s=300),
     "full": Suite(
         "full", "paper bed at 5 resolutions x 2 safety factors, DEM grain size and time step, shear-cell "
                 "particle count and Vs, SPH memory at 1e5 and 1e6 particles, PySPH peer, full stability sweep",
@@ -585,7 +582,8 @@ def skips(ctx):
     if not ctx.suite.skips:
         return _skipped("not in this suite")
     ctx.say("skips")
-    return measure_skips(ctx, TOLERANCE)
+    # the smaller suites time the skips on the miniature bed, where a process's start-up dominates
+    return {**measure_skips(ctx, TOLERANCE), "representative": ctx.suite.name == "full"}
 
 
 SECTIONS = {

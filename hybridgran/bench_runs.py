@@ -31,6 +31,10 @@ from hybridgran.fileio import read_csv, read_json, write_json
 
 ERROR_KEYS = ("err_runout_rel", "err_height_rel", "err_angle_deg", "err_profile_l2")
 REPEAT_STUDY = "reference repeat"   # bench rows of the finest run repeated from perturbed starts
+# Repeats start from the lattice displaced by up to +-REPEAT_DISORDER/2 spacings (a perturbation far
+# below any physical scale): how far they land from the unperturbed run is the spread that round-off
+# alone gives the deposit; errors below it are not resolved.
+REPEAT_DISORDER = 1e-3
 CASE_RECORD = "bench_case.json"     # how a finished case was run: what ``--resume`` compares
 
 
@@ -82,23 +86,35 @@ def run_child(argv, out_dir, timeout_s, threads=None, log_name="bench_case.log")
     with open(log, "w") as fh:
         proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, env=child_env(threads),
                                 start_new_session=True, text=True)
-        try:
-            rc = proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            _kill_group(proc)
-            rc = None
+        rc = _wait_or_kill(proc, timeout_s)
     wall = time.perf_counter() - start
     return rc, wall, log.read_text(errors="replace")
 
 
-def _kill_group(proc):
+def _wait_or_kill(proc, timeout_s):
+    """Exit code of proc, or None when it ran past timeout_s and its process group was killed. A blocking
+    wait returns the moment the child exits (``Popen.wait(timeout)`` polls, up to 50 ms late: 5 % of a
+    one-second case); a timer kills the group at the timeout."""
     import signal
+    import threading
 
+    expired = threading.Event()
+
+    def kill_group():
+        expired.set()
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            proc.kill()
+
+    timer = threading.Timer(timeout_s, kill_group)
+    timer.daemon = True
+    timer.start()
     try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        proc.kill()
-    proc.wait()
+        rc = proc.wait()
+    finally:
+        timer.cancel()
+    return None if expired.is_set() else rc
 
 
 def _last_error_line(text):

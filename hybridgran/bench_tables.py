@@ -70,7 +70,8 @@ def write_tables(out_dir, data, stability_rows):
                                           "reason", "wall_time_s", "n_particles", "n_steps", "runout_m", "at_rest"))
     put("skips.csv", (data.get("skips") or {}).get("rows", []),
         ("skip", "solver", "measured", "speedup", "err_runout_rel", "err_height_rel", "err_angle_deg",
-         "err_profile_l2", "changes_answer", "wall_time_with_skip_s", "wall_time_without_skip_s", "reason"))
+         "err_profile_l2", "changes_answer", "wall_time_with_skip_s", "wall_time_without_skip_s", "timed_repeats",
+         "repeats_identical", "reason"))
     return written
 
 
@@ -183,10 +184,21 @@ def readme_table(data):
                      + (("≥ " if st.get("margin_censored") else "") + _fmt(margin, '.2g', ' x') if margin else
                         f"n/a ({st.get('margin_reason')})") + " | > 1 |")
     sk = data.get("skips") or {}
+    base = (sk.get("baseline_spread") or {})
+    if base.get("spread"):
+        sp = base["spread"]
+        lines.append(f"| SPH skips' baseline repeated {base['repeats']}x from starts perturbed by "
+                     f"{base['disorder_spacings']:g} spacings: largest change in runout, height, angle, profile L2 | "
+                     f"{_fmt(sp['err_runout_rel'], '.1%')}, {_fmt(sp['err_height_rel'], '.1%')}, "
+                     f"{_fmt(sp['err_angle_deg'], '.1f', '°')}, {_fmt(sp['err_profile_l2'], '.3f')} | |")
     for r in sk.get("rows", []):
         if r.get("measured"):
-            spread = " (within the finest run's round-off spread)" if r.get("within_reference_spread") else ""
-            lines.append(f"| skip {r['skip']}: speedup, changes the answer | {_fmt(r['speedup'], '.2f', ' x')}, "
+            spread = " (within the round-off spread)" if r.get("within_reference_spread") else ""
+            runs = r.get("timed_repeats")   # None: timed inside one process (the wall loops)
+            how = [] if sk.get("representative", True) or not runs else ["miniature bed: start-up dominates"]
+            how += [f"fastest of {runs} runs each"] if (runs or 1) > 1 else []
+            how = f" ({'; '.join(how)})" if how else ""
+            lines.append(f"| skip {r['skip']}{how}: speedup, changes the answer | {_fmt(r['speedup'], '.2f', ' x')}, "
                          f"{_fmt(r['changes_answer'])}{spread} | no change beyond tolerance |")
     lines += ["", f"Regenerate: `hybridgran bench --suite {suite} --out DIR` (full tables in DIR/bench.json and "
               "DIR/*.csv)."]

@@ -3,6 +3,9 @@
 import json
 import math
 import struct
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,6 +132,26 @@ def test_synthetic_dump_series_is_read_by_the_post_processor(tmp_path):
     assert summary["n_frames"] == 3
     states = read_csv(tmp_path / "post" / "cell_states.csv")
     assert np.all(states["szz_Pa"] > 0)  # repulsive contacts: compressive positive
+
+
+def test_a_child_past_its_timeout_is_killed_with_its_process_group(tmp_path):
+    from hybridgran.bench_runs import run_child
+
+    # the child starts a grandchild in its own group; both must be gone when run_child returns
+    pid_file = tmp_path / "grandchild.pid"
+    script = ("import subprocess, sys, time; "
+              "g = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); "
+              f"open({str(pid_file)!r}, 'w').write(str(g.pid)); time.sleep(60)")
+    rc, wall, _ = run_child([sys.executable, "-c", script], tmp_path, timeout_s=2.0)
+    assert rc is None and 2.0 <= wall < 20.0
+    grandchild = int(pid_file.read_text())
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and Path(f"/proc/{grandchild}").exists() and \
+            Path(f"/proc/{grandchild}/stat").read_text().split()[2] != "Z":
+        time.sleep(0.05)
+    assert not Path(f"/proc/{grandchild}").exists() or Path(f"/proc/{grandchild}/stat").read_text().split()[2] == "Z"
+    rc, wall, _ = run_child([sys.executable, "-c", "raise SystemExit(3)"], tmp_path, timeout_s=30.0)
+    assert rc == 3 and wall < 30.0
 
 
 def test_pair_counts_of_ours_and_of_the_peer_are_the_same_definition():
@@ -267,6 +290,14 @@ def test_quick_sections_content(quick):
     assert all(r["tracemalloc_peak_bytes"] for r in pp["rows"]), pp["rows"]
     skips = data["skips"]["rows"]
     assert {"kinetic_stress_off", "output_thinning", "dimension_2d"} <= {r["skip"] for r in skips}
+    for r in (r for r in skips if r.get("timed_repeats")):
+        assert r["timed_repeats"] == SUITES["quick"].skip_repeats == len(r["wall_times_with_skip_s"]), r
+        assert r["wall_time_with_skip_s"] == min(r["wall_times_with_skip_s"]), r
+        assert r["repeats_identical"] is True, r   # same settings, same deposit
+    base = data["skips"]["baseline_spread"]
+    assert base["repeats"] == SUITES["quick"].skip_spread_repeats == len(base["errors"])
+    assert all(base["spread"][k] == max(e[k] for e in base["errors"]) >= 0 for k in ERROR_KEYS), base
+    assert data["skips"]["spread"] == base["spread"] and "baseline" in data["skips"]["spread_source"]
     for r in skips:
         assert r["measured"] or r["reason"]
 
