@@ -35,8 +35,8 @@ import traceback
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from hybridgran.bench_runs import (ERROR_KEYS, REPEAT_DISORDER, REPEAT_STUDY, RunResult, collect_result, deposit_errors, finished_case,
-                                   observed_order, record_case)
+from hybridgran.bench_runs import (ERROR_KEYS, REPEAT_DISORDER, REPEAT_STUDY, RunResult, collect_result, deposit_errors,
+                                   finished_case, observed_order, record_case)
 from hybridgran.bench_stability import StabilityGrid
 from hybridgran.errors import InputError
 from hybridgran.fileio import read_json, write_json
