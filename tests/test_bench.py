@@ -134,6 +134,14 @@ def test_synthetic_dump_series_is_read_by_the_post_processor(tmp_path):
     assert np.all(states["szz_Pa"] > 0)  # repulsive contacts: compressive positive
 
 
+def _running(pid):
+    """Whether process pid exists and is not a zombie (Linux /proc)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
 def test_a_child_past_its_timeout_is_killed_with_its_process_group(tmp_path):
     from hybridgran.bench_runs import run_child
 
@@ -142,14 +150,13 @@ def test_a_child_past_its_timeout_is_killed_with_its_process_group(tmp_path):
     script = ("import subprocess, sys, time; "
               "g = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); "
               f"open({str(pid_file)!r}, 'w').write(str(g.pid)); time.sleep(60)")
-    rc, wall, _ = run_child([sys.executable, "-c", script], tmp_path, timeout_s=2.0)
-    assert rc is None and 2.0 <= wall < 20.0
+    rc, wall, _ = run_child([sys.executable, "-c", script], tmp_path, timeout_s=3.0)
+    assert rc is None and 3.0 <= wall < 20.0
     grandchild = int(pid_file.read_text())
     deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline and Path(f"/proc/{grandchild}").exists() and \
-            Path(f"/proc/{grandchild}/stat").read_text().split()[2] != "Z":
+    while _running(grandchild) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not Path(f"/proc/{grandchild}").exists() or Path(f"/proc/{grandchild}/stat").read_text().split()[2] == "Z"
+    assert not _running(grandchild)
     rc, wall, _ = run_child([sys.executable, "-c", "raise SystemExit(3)"], tmp_path, timeout_s=30.0)
     assert rc == 3 and wall < 30.0
 
