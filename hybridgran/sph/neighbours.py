@@ -182,24 +182,30 @@ def rows_cover(rows, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr
     for c in numba.prange(n_chunks):
         marks = stamp[c]
         for t in range(c, rows.shape[0], n_chunks):
-            i = rows[t]
-            mark = marks[0] + t + 1            # marks[0] keeps the last mark used: never cleared
-            for e in range(nnb[i]):
-                v = nbr[i, e]
-                marks[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] = mark
-            k = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, scratch[c])
-            if k > scratch.shape[1]:
+            # marks[0] keeps the last mark used: never cleared
+            if not _row_covers(rows[t], marks[0] + t + 1, marks, pos, n_moving, cell, start, order, ncx, ncz, r2,
+                               depth, nbr, nnb, scratch[c]):
                 covered[c] = False
-                break
-            for e in range(k):
-                v = scratch[c, e]
-                if marks[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] != mark:
-                    covered[c] = False
-                    break
-            if not covered[c]:
                 break
         marks[0] += rows.shape[0]
     return covered.all()
+
+
+@numba.njit(**JIT)
+def _row_covers(i, mark, marks, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr, nnb, row):
+    """One row of :func:`rows_cover`: stamp row i's entries with ``mark``, then check that every point
+    now within sqrt(r2) (found into ``row``) carries it."""
+    for e in range(nnb[i]):
+        v = nbr[i, e]
+        marks[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] = mark
+    k = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, row)
+    if k > row.shape[0]:
+        return False
+    for e in range(k):
+        v = row[e]
+        if marks[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] != mark:
+            return False
+    return True
 
 
 NO_SLEEPERS = np.zeros(0, np.uint8)
