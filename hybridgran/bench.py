@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from hybridgran.bench_runs import (ERROR_KEYS, REPEAT_DISORDER, REPEAT_STUDY, RunResult, collect_result, deposit_errors,
-                                   finished_case, observed_order, record_case)
+                                   finished_case, largest_errors, observed_order, perturbed, record_case)
 from hybridgran.bench_stability import StabilityGrid
 from hybridgran.errors import InputError
 from hybridgran.fileio import read_json, write_json
@@ -285,17 +285,14 @@ def reference_spread(ctx, ref, settings, ref_key):
     for seed in range(1, s.reference_repeats + 1):
         label = f"{ref.label}_repeat{seed}"
         ctx.say(f"SPH {label} (reference from a start perturbed by {REPEAT_DISORDER:g} spacings)")
-        res = run_collapse_case(label, s.scene, {**settings, "sph.initial_disorder": REPEAT_DISORDER, "sph.seed": seed},
-                                ctx.work / label, timeout_s=s.case_timeout_s, resume=ctx.resume)
+        res = run_collapse_case(label, s.scene, perturbed(settings, seed), ctx.work / label, timeout_s=s.case_timeout_s,
+                                resume=ctx.resume)
         row = make_row("sph", REPEAT_STUDY, res, ref_key[0], "m (particle spacing)", ref_key[1], seed=seed)
         _fill_errors(row, *deposit_errors(res, ref))
         _dem_errors(row, res, None, None)
         rows.append(row)
     ctx.rows += rows
-    spread = {}
-    for key in ERROR_KEYS:
-        values = [r[key] for r in rows if r[key] is not None]
-        spread[key] = max(values) if values and len(values) == len(rows) else None
+    spread = largest_errors([{k: r[k] for k in ERROR_KEYS} for r in rows])
     ctx.reference_spread = spread
     return {"reference_repeats": len(rows), "reference_repeat_disorder": REPEAT_DISORDER,
             "reference_spread": spread if rows else None}

@@ -267,6 +267,18 @@ def profile_l2(x, h, x_ref, h_ref, h0):
     return (value, "") if math.isfinite(value) else (None, "profile difference is not finite")
 
 
+def perturbed(settings, seed):
+    """``settings`` with the start perturbed by REPEAT_DISORDER spacings, drawn with ``seed``."""
+    return {**settings, "sph.initial_disorder": REPEAT_DISORDER, "sph.seed": seed}
+
+
+def largest_errors(errors):
+    """Per measure, the largest of a list of error dicts (deposit_errors' first item); None for a
+    measure that any of them lacks (a run failed) or for an empty list: the round-off spread."""
+    return {k: max(e[k] for e in errors) if errors and all(e.get(k) is not None for e in errors) else None
+            for k in ERROR_KEYS}
+
+
 def deposit_errors(run, ref, h0=None, suffix=""):
     """The four error measures of ``run`` against ``ref`` (two :class:`RunResult`); keys get ``suffix``.
 

@@ -16,7 +16,8 @@ import time
 
 import numpy as np
 
-from hybridgran.bench_runs import ERROR_KEYS, REPEAT_DISORDER, deposit_errors, run_collapse_case
+from hybridgran.bench_runs import (ERROR_KEYS, REPEAT_DISORDER, deposit_errors, largest_errors, perturbed,
+                                   run_collapse_case)
 
 
 def _pair(ctx, name, description, settings_with, settings_without, tolerance, engine="sph", timing="solver"):
@@ -78,12 +79,9 @@ def baseline_spread(ctx, dx):
     errors = []
     for seed in range(1, s.skip_spread_repeats + 1):
         label = f"skip_baseline_repeat{seed}"
-        res = run_collapse_case(label, s.scene, {**settings, "sph.initial_disorder": REPEAT_DISORDER, "sph.seed": seed},
-                                ctx.work / label, timeout_s=s.case_timeout_s)
+        res = run_collapse_case(label, s.scene, perturbed(settings, seed), ctx.work / label, timeout_s=s.case_timeout_s)
         errors.append(deposit_errors(res, base)[0])
-    spread = {k: max(e[k] for e in errors) if errors and all(e[k] is not None for e in errors) else None
-              for k in ERROR_KEYS}
-    return {"repeats": len(errors), "disorder_spacings": REPEAT_DISORDER, "spread": spread,
+    return {"repeats": len(errors), "disorder_spacings": REPEAT_DISORDER, "spread": largest_errors(errors),
             "errors": errors}
 
 
