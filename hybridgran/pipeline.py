@@ -1,27 +1,12 @@
 """``hybridgran run``: the whole default pipeline on the embedded default, in one command.
 
 quick shear-cell calibration (LAMMPS) -> SPH collapse with that law -> quick DEM cross-check of the
-same collapse (LAMMPS) -> comparison report. Each stage writes into its own folder under --out. The
+same collapse (LAMMPS) -> comparison report. Each stage writes into its own folder under ``out_dir``. The
 SPH and the DEM run the same bed: the scene as the cross-check's quick preset sizes it (the paper's
 bed at half size, same aspect ratio and channel), so the report compares like with like.
 """
 import time
 from pathlib import Path
-
-
-def add_cli(sub):
-    p = sub.add_parser("run", help="the default pipeline: calibrate -> SPH collapse -> DEM cross-check -> report",
-                       description="Runs the quick calibration, the one-sided SPH collapse with the law it "
-                                   "fitted, the quick LAMMPS cross-check and the report (about 7 min on 2 cores).")
-    p.add_argument("--out", type=Path, default=Path("hybridgran_run"), help="output folder")
-    p.add_argument("--scene", default="one-sided", help="one-sided, two-sided or a scene TOML")
-    p.add_argument("--engine", default="lammps", choices=["lammps", "liggghts"], help="DEM cross-check engine")
-    p.set_defaults(func=handler)
-
-
-def handler(args):
-    report = run_pipeline(args.out, scene=args.scene, engine=args.engine)
-    print(f"report: {report}")
 
 
 def _stage(number, text):
@@ -31,10 +16,10 @@ def _stage(number, text):
 
 def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     """Run the four stages; return the path of report.html."""
-    from hybridgran.crosscheck import resolve_scene, run_crosscheck
-    from hybridgran.law import Law
-    from hybridgran.report import build_report
-    from hybridgran.shearcell import calibrate
+    from hybridgran.dem.collapse import resolve_scene, run_crosscheck
+    from hybridgran.constitutive.lawfile import Law
+    from hybridgran.report.html import build_report
+    from hybridgran.dem.shearcell import calibrate
     from hybridgran.sph import run_collapse
 
     out_dir = Path(out_dir)

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybridgran.bench import ROW_FIELDS, SECTIONS, SUITES, run_bench
-from hybridgran.bench_runs import ERROR_KEYS, REPEAT_STUDY, RunResult, deposit_errors, non_finite_outputs, observed_order
-from hybridgran.bench_stability import CLASSES, Case, classify, scaled_law, stability_margin
+from hybridgran.bench.suite import ROW_FIELDS, SECTIONS, SUITES, run_bench
+from hybridgran.bench.runs import ERROR_KEYS, REPEAT_STUDY, RunResult, deposit_errors, non_finite_outputs, observed_order
+from hybridgran.bench.stability import CLASSES, Case, classify, scaled_law, stability_margin
 from hybridgran.errors import InputError
-from hybridgran.fileio import read_csv, write_csv
+from hybridgran.io.files import read_csv, write_csv
 
 
 # ---- pieces ------------------------------------------------------------------------------------
@@ -91,7 +91,7 @@ def test_stability_margin():
 
 
 def test_scaled_law_scales_the_stiffness_terms_only(tmp_path):
-    from hybridgran.law import Law
+    from hybridgran.constitutive.lawfile import Law
 
     base = Law.load()
     scaled = Law.load(scaled_law(4.0, tmp_path / "law.json"))
@@ -103,8 +103,8 @@ def test_scaled_law_scales_the_stiffness_terms_only(tmp_path):
 
 
 def test_law_change_is_zero_for_the_same_law_and_the_factor_for_a_scaled_one(tmp_path):
-    from hybridgran.bench import law_change
-    from hybridgran.law import default_law_path
+    from hybridgran.bench.suite import law_change
+    from hybridgran.constitutive.lawfile import default_law_path
 
     same = law_change(default_law_path(), default_law_path())
     assert all(v == 0.0 for v in same.values() if v is not None)
@@ -122,9 +122,9 @@ def test_unknown_suite_and_section_are_input_errors(tmp_path):
 
 
 def test_synthetic_dump_series_is_read_by_the_post_processor(tmp_path):
-    from hybridgran.bench_perf import write_dump_series
-    from hybridgran.cellstate import Cell
-    from hybridgran.postprocess import postprocess_dumps
+    from hybridgran.bench.perf import write_dump_series
+    from hybridgran.dem.cellstate import Cell
+    from hybridgran.dem.postprocess import postprocess_dumps
 
     atoms, contacts, box = write_dump_series(tmp_path, n_frames=3, n_atoms=40)
     summary = postprocess_dumps(atoms, contacts, Cell(box[:, 0], box[:, 1]), tmp_path / "post", dt=1e-6,
@@ -143,7 +143,7 @@ def _running(pid):
 
 
 def test_a_child_past_its_timeout_is_killed_with_its_process_group(tmp_path):
-    from hybridgran.bench_runs import run_child
+    from hybridgran.bench.runs import run_child
 
     # the child starts a grandchild in its own group; both must be gone when run_child returns
     pid_file = tmp_path / "grandchild.pid"
@@ -166,8 +166,8 @@ def test_pair_counts_of_ours_and_of_the_peer_are_the_same_definition():
     k-d tree over all points) give the brute-force count of (moving i, any j != i, |r_ij| < 2h)."""
     from types import SimpleNamespace
 
-    from hybridgran.bench_peer import pairs_within
-    from hybridgran.bench_perf import pairs_in_support
+    from hybridgran.bench.peer import pairs_within
+    from hybridgran.bench.perf import pairs_in_support
 
     rng = np.random.default_rng(3)
     h, n_moving = 0.01, 60
@@ -328,7 +328,7 @@ def test_quick_tables_and_figures(quick):
 
 
 def test_a_skip_change_within_the_reference_spread_is_marked_so():
-    from hybridgran.bench_skips import mark_within_spread
+    from hybridgran.bench.skips import mark_within_spread
 
     spread = {"err_runout_rel": 0.06, "err_height_rel": 1e-5, "err_angle_deg": 4.0, "err_profile_l2": 0.07}
     base = {"solver": "sph", "changes_answer": True, "err_runout_rel": 0.0, "err_height_rel": 1e-4,
@@ -347,7 +347,7 @@ def test_a_skip_change_within_the_reference_spread_is_marked_so():
 
 
 def test_resume_reuses_only_a_finished_case_with_the_same_command(tmp_path, monkeypatch):
-    import hybridgran.bench_runs as br
+    import hybridgran.bench.runs as br
 
     calls = []
 
@@ -375,10 +375,10 @@ def test_resume_reuses_only_a_finished_case_with_the_same_command(tmp_path, monk
 def test_resume_reuses_a_finished_shear_cell_case(tmp_path, monkeypatch):
     import shutil
 
-    import hybridgran.bench as bench
+    import hybridgran.bench.suite as bench
     import hybridgran.engines.lammps as engine
-    import hybridgran.shearcell as shearcell
-    from hybridgran.law import default_law_path
+    import hybridgran.dem.shearcell as shearcell
+    from hybridgran.constitutive.lawfile import default_law_path
 
     calls = []
 

@@ -4,8 +4,8 @@ import json
 import numpy as np
 import pytest
 
-from hybridgran.fileio import read_csv
-from hybridgran.law import Law, stress_from_coefficients
+from hybridgran.io.files import read_csv
+from hybridgran.constitutive.lawfile import Law, stress_from_coefficients
 
 pytestmark = pytest.mark.lammps
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from hybridgran.cellstate import Cell, StrainIntegrator, cell_state, cell_density, velocity_gradient
+from hybridgran.dem.cellstate import Cell, StrainIntegrator, cell_state, cell_density, velocity_gradient
 from hybridgran.errors import InputError
 
 BOX = np.array([[0.0, 10.0], [0.0, 10.0], [0.0, 10.0]])

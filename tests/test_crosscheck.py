@@ -11,13 +11,15 @@ import re
 import numpy as np
 import pytest
 
-from hybridgran import crosscheck
-from hybridgran.collapse_output import SUMMARY_REQUIRED
+from hybridgran.io.runfolder import SUMMARY_SCHEMA
+
+from hybridgran.cli import crosscheck as crosscheck_cli
+from hybridgran.dem import collapse as crosscheck
 from hybridgran.engines import liggghts
 from hybridgran.engines.lammps import DECK_DIR
 from hybridgran.errors import EngineError, InputError
-from hybridgran.fileio import read_csv, read_json
-from hybridgran.materials import load_materials
+from hybridgran.io.files import read_csv, read_json
+from hybridgran.config.materials import load_materials
 
 # The quick preset of the one-sided scene: the paper bed at half scale, a 40 mm x 29.5 mm column
 # (a = 0.74) in the 5 mm channel, 1.5 mm grains: ~1,750 grains, 20 grains high, 3.3 across the depth.
@@ -81,7 +83,7 @@ def _parser():
     import argparse
 
     parser = argparse.ArgumentParser(prog="hybridgran")
-    crosscheck.add_cli(parser.add_subparsers(dest="command"))
+    crosscheck_cli.add_cli(parser.add_subparsers(dest="command"))
     return parser
 
 
@@ -94,7 +96,7 @@ def test_cli_rejects_unknown_engine_and_parses_overrides(capsys):
                                  "dem.seed=7", "column.width_m=0.03", "--set", "dem.t_end_s=1", "--np",
                                  "2", "--out", "x"])
     assert args.set == ["dem.seed=7", "column.width_m=0.03", "dem.t_end_s=1"] and args.np == 2
-    assert args.preset == "quick" and args.func is crosscheck.handler
+    assert args.preset == "quick" and args.func is crosscheck_cli.handler
 
 
 def test_cli_reports_a_bad_scene_as_one_line(tmp_path, capsys):
@@ -117,16 +119,22 @@ def test_every_deck_variable_is_declared_in_the_deck(engine):
     assert math.isclose(0.5 * (lo + hi), 0.5 * scene.width_m) and math.isclose(hi - lo, scene.floor_length_m)
 
 
-@pytest.mark.parametrize("scene", ["one-sided", "two-sided"])
-@pytest.mark.parametrize("remove", [None, ["left"], []])
-def test_floor_span_is_the_sph_floor(scene, remove):
-    try:
-        from hybridgran.sph import walls
-    except ImportError as exc:
-        pytest.skip(f"the SPH package does not import: {exc}")
-    sets = {} if remove is None else {"walls.remove": remove}
-    s = crosscheck.resolve_scene(scene, "quick", sets)
-    assert crosscheck.floor_span(s) == pytest.approx(walls.floor_span(s.width_m, s.floor_length_m, s.removed_walls))
+@pytest.mark.parametrize("removed, expected", [
+    (["right"], (0.0, 0.2)),               # from the wall that stays, over floor_length
+    (["left"], (0.04 - 0.2, 0.04)),
+    (["left", "right"], (0.02 - 0.1, 0.02 + 0.1)),  # centred on the column
+    ([], (0.0, 0.04)),                     # nothing removed: under the column only
+])
+def test_floor_span_by_hand(removed, expected):
+    from hybridgran.collapse.geometry import floor_span
+
+    assert floor_span(0.04, 0.2, removed) == pytest.approx(expected)
+    assert floor_span(0.04, 0.01, ["right"]) == pytest.approx((0.0, 0.04))  # never shorter than the column
+
+
+def test_the_dem_floor_is_the_scene_floor():
+    s = crosscheck.resolve_scene("one-sided", "quick")
+    assert crosscheck.floor_span(s) == pytest.approx((0.0, max(s.floor_length_m, s.width_m)))
 
 
 def test_time_step_is_a_fraction_of_the_rayleigh_time():
@@ -207,7 +215,7 @@ def liggghts_run(tmp_path_factory):
 
 
 def _check_collapse(out, summary, engine):
-    for key in SUMMARY_REQUIRED + ("grain_diameter_m", "n_particles", "n_scattered", "materials", "versions"):
+    for key in tuple(SUMMARY_SCHEMA) + ("grain_diameter_m", "n_particles", "n_scattered", "materials", "versions"):
         assert key in summary, key
     assert summary["engine"] == engine and summary["grain_diameter_m"] == D_SMALL
     # particle count conserved from the levelled bed to the end, in every dump

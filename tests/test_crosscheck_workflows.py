@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from hybridgran.fileio import read_json
+from hybridgran.io.files import read_json
 
 WORKFLOWS = Path(__file__).resolve().parents[1] / "workflows"
 

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybridgran.dumps import iter_frames, parse_map_items
+from hybridgran.io.dumps import iter_frames, parse_map_items
 from hybridgran.errors import InputError
 
 SNIPPET = Path(__file__).resolve().parents[1] / "lammps_inputs" / "dump_snippet"

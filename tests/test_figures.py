@@ -1,7 +1,7 @@
-"""hybridgran.figures.render: a run's figures drawn side by side give what drawing them in turn gives."""
+"""hybridgran.io.figures.render: a run's figures drawn side by side give what drawing them in turn gives."""
 import pytest
 
-from hybridgran.figures import render, stacked_panels
+from hybridgran.io.figures import render, stacked_panels
 
 
 def _map(path, n):

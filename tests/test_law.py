@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from hybridgran.errors import InputError
-from hybridgran.law import Law, law_coefficients, law_stress, scalar_strains
-from hybridgran.lawfit import fit_law, solve_states
+from hybridgran.constitutive.kernels import law_coefficients, law_stress, scalar_strains
+from hybridgran.constitutive.lawfile import Law
+from hybridgran.constitutive.fit import fit_law, solve_states
 
 
 def general_states(n, rng):
@@ -20,7 +21,7 @@ def test_solve_states_round_trip():
     strain = general_states(50, rng)
     a_true = np.column_stack([rng.uniform(1e5, 5e5, 50), rng.uniform(1e4, 1e5, 50), rng.uniform(-1e3, 1e3, 50),
                               rng.uniform(1, 10, 50), rng.uniform(-1, 1, 50), rng.uniform(-1, 1, 50)])
-    from hybridgran.law import stress_from_coefficients
+    from hybridgran.constitutive.lawfile import stress_from_coefficients
 
     stress = stress_from_coefficients(a_true, strain)
     a, cond = solve_states(strain, stress)
@@ -49,7 +50,7 @@ def synthetic_law(rng):
     f4 = 0.45 * -np.expm1(-e_s / 5e-3) * (1 + 0.1 * t)
     f3 = 20 * -np.expm1(-e_s / 1e-2)
     a = np.column_stack([f1 / e_n, 0.5 * f1 / e_n, f3 / e_s, f4 / e_s, 0.01 * f4 / e_s, -0.02 * f4 / e_s])
-    from hybridgran.law import stress_from_coefficients
+    from hybridgran.constitutive.lawfile import stress_from_coefficients
 
     return strain, rho, stress_from_coefficients(a, strain)
 

@@ -1,7 +1,7 @@
 import pytest
 
 from hybridgran.errors import InputError
-from hybridgran.materials import load_materials
+from hybridgran.config.materials import load_materials
 
 
 def test_packaged_materials():
@@ -17,7 +17,7 @@ def test_packaged_materials():
     (lambda t: t.replace("poisson_ratio = 0.25", "poisson_ratio = \"a\""), "must be float"),
 ])
 def test_bad_materials_name_the_field(tmp_path, edit, match):
-    from hybridgran.materials import load_materials as load
+    from hybridgran.config.materials import load_materials as load
 
     text = open(load().source).read()
     path = tmp_path / "m.toml"

@@ -5,11 +5,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybridgran.cellstate import Cell, cell_state
-from hybridgran.dumps import iter_frames
+from hybridgran.dem.cellstate import Cell, cell_state
+from hybridgran.io.dumps import iter_frames
 from hybridgran.errors import InputError
-from hybridgran.fileio import read_csv, read_json
-from hybridgran.postprocess import COLUMNS, add_cli, postprocess_dumps
+from hybridgran.io.files import read_csv, read_json
+from hybridgran.cli.postprocess import add_cli
+from hybridgran.dem.postprocess import COLUMNS, postprocess_dumps
 
 SNIPPET = Path(__file__).resolve().parents[1] / "lammps_inputs" / "dump_snippet"
 ATOMS, CONTACTS = SNIPPET / "atoms.dump", SNIPPET / "contacts.dump"

@@ -4,7 +4,7 @@ import json
 import pytest
 
 from hybridgran.errors import InputError
-from hybridgran.scene import DEM_FIELDS, SCHEMA, builtin_scenes, load_scene
+from hybridgran.config.scene import DEM_FIELDS, SCHEMA, builtin_scenes, load_scene
 
 
 def test_builtin_scenes_are_the_paper_bed():
@@ -79,7 +79,7 @@ def test_unknown_scene_and_unknown_override():
 
 
 def test_law_file_of_the_wrong_version(tmp_path):
-    from hybridgran.law import default_law_path
+    from hybridgran.constitutive.lawfile import default_law_path
     from hybridgran.sph.solver import make_setup
 
     data = json.loads(default_law_path().read_text())

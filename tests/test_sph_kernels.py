@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from hybridgran.sph import equations2d as eq
-from hybridgran.sph.neighbours import NeighbourList
-from hybridgran.sph.smoothing import (SUPPORT, dw2, dw3, support_factor, w2, w3, wendland2_gradient_factor,
+from hybridgran.sph.kernels import equations2d as eq
+from hybridgran.sph.kernels.neighbours import NeighbourList
+from hybridgran.sph.kernels.smoothing import (SUPPORT, dw2, dw3, support_factor, w2, w3, wendland2_gradient_factor,
                                       wendland3_gradient_factor)
 
 
@@ -130,17 +130,17 @@ def test_gradient_of_a_filament_falls_back_to_the_uncorrected_sum():
 
 
 def test_stale_kernel_cache_is_dropped_when_a_source_changes(tmp_path, monkeypatch):
-    from hybridgran.sph import jit
+    from hybridgran import jit
 
     cache = tmp_path / "__pycache__"
-    assert jit.drop_stale_cache(cache)            # no stamp yet: emptied, stamped
+    assert jit.drop_stale_cache([cache])            # no stamp yet: emptied, stamped
     (cache / "equations2d.kernel-1.py311.nbi").write_text("x")
-    assert not jit.drop_stale_cache(cache)        # sources unchanged: kept
+    assert not jit.drop_stale_cache([cache])        # sources unchanged: kept
     assert (cache / "equations2d.kernel-1.py311.nbi").exists()
     changed = tmp_path / "law.py"
     changed.write_text("# a changed callee\n")
     monkeypatch.setattr(jit, "_SOURCES", jit._SOURCES + [changed])
-    assert jit.drop_stale_cache(cache)            # a callee changed: cache emptied
+    assert jit.drop_stale_cache([cache])            # a callee changed: cache emptied
     assert not (cache / "equations2d.kernel-1.py311.nbi").exists()
 
 
@@ -189,7 +189,7 @@ def test_the_one_pass_state_check_agrees_with_the_detailed_scan(dim):
     """all_sound (the per-step fast path) is True exactly when first_bad finds nothing, for each
     kind of blow-up first_bad names: NaN or inf in stress, acceleration, velocity or position, a
     runaway speed, a particle outside the domain."""
-    from hybridgran.sph.checks import all_sound, first_bad
+    from hybridgran.sph.kernels.checks import all_sound, first_bad
 
     rng = np.random.default_rng(3)
     n = 200

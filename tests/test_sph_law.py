@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from hybridgran.law import Law, law_coefficients, law_stress
-from hybridgran.sph.constitutive import (Kinetic, QuasiStatic, collisional_pressure_viscosity,
+from hybridgran.constitutive.kernels import law_coefficients, law_stress
+from hybridgran.constitutive.lawfile import Law
+from hybridgran.sph.kernels.constitutive import (Kinetic, QuasiStatic, collisional_pressure_viscosity,
                                          elastic_moduli_table, mobilised_friction, moduli_at,
                                          packing_factor, quasi_static_update_2d)
 

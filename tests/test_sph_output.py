@@ -1,4 +1,4 @@
-"""The engine-neutral collapse outputs (hybridgran.collapse_output) on hand-built particle sets,
+"""The engine-neutral collapse outputs (hybridgran.collapse.output) on hand-built particle sets,
 and the ``collapse`` subcommand's front door."""
 import argparse
 import json
@@ -6,10 +6,13 @@ import json
 import numpy as np
 import pytest
 
-from hybridgran.collapse_output import (PACKING_RANGE, SUMMARY_REQUIRED, CollapseGeometry, CollapseRecorder,
+from hybridgran.io.runfolder import SUMMARY_SCHEMA
+
+from hybridgran.collapse.geometry import CollapseGeometry
+from hybridgran.collapse.output import (PACKING_RANGE, CollapseRecorder,
                                         half_profiles, surface_profile)
 from hybridgran.errors import InputError
-from hybridgran.fileio import read_csv
+from hybridgran.io.files import read_csv
 
 
 def heap(slope_deg, length, spacing, x0=0.0, sign=1):
@@ -45,7 +48,7 @@ def test_profile_and_deposit_of_a_known_heap(tmp_path):
     assert dep["final_height_m"] == pytest.approx(0.1 * np.tan(np.radians(30)), abs=2 * s)
     summary = rec.finish({"scene": "hand-built", "n_particles": len(pts), "n_steps": 0, "t_end_s": 0.5,
                           "wall_time_s": 0.0, "at_rest": True})
-    assert set(SUMMARY_REQUIRED) <= set(summary)
+    assert set(SUMMARY_SCHEMA) <= set(summary)
     prof = read_csv(tmp_path / "profiles.csv")
     assert list(prof) == ["time_s", "x_m", "height_m"] and np.all(prof["time_s"] == 0.5)
 
@@ -92,7 +95,7 @@ def test_vtu_series_figures_and_no_nan(tmp_path):
 
 
 def cli(argv):
-    from hybridgran.sph.cli import add_cli
+    from hybridgran.cli.collapse import add_cli
 
     parser = argparse.ArgumentParser()
     add_cli(parser.add_subparsers())

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from hybridgran.errors import InputError
-from hybridgran.law import Law
-from hybridgran.materials import load_materials
-from hybridgran.scene import load_scene
-from hybridgran.sph import equations3d as eq3
-from hybridgran.sph.constitutive import (QuasiStatic, elastic_moduli_table, quasi_static_update_2d,
+from hybridgran.constitutive.lawfile import Law
+from hybridgran.config.materials import load_materials
+from hybridgran.config.scene import load_scene
+from hybridgran.sph.kernels import equations3d as eq3
+from hybridgran.sph.kernels.constitutive import (QuasiStatic, elastic_moduli_table, quasi_static_update_2d,
                                          quasi_static_update_3d)
-from hybridgran.sph.neighbours import IMAGE_SHIFT, INDEX_MASK, NeighbourList, approach_bound
-from hybridgran.sph.smoothing import SUPPORT
+from hybridgran.sph.kernels.neighbours import IMAGE_SHIFT, INDEX_MASK, NeighbourList, approach_bound
+from hybridgran.sph.kernels.smoothing import SUPPORT
 from hybridgran.sph.solver import Run
 
 # an isotropic lattice (2 mm in plane, 6 mm / 3 layers across): the uncorrected SPH divergence of the
@@ -117,7 +117,7 @@ def test_momentum_over_the_half_table_matches_the_pair_sum():
     branch-free kernel (whose table also holds skin entries outside the support)."""
     import numba
 
-    from hybridgran.sph.smoothing import dw3
+    from hybridgran.sph.kernels.smoothing import dw3
 
     state, nl, h, depth = _momentum_setup()
     acc, push = _accelerations(state, nl, h, depth, alpha=0.0, any_art=False)

@@ -1,11 +1,11 @@
-"""Settled particles put to sleep (hybridgran.sph.sleep): who sleeps, who wakes, and that a
+"""Settled particles put to sleep (hybridgran.sph.kernels.sleep): who sleeps, who wakes, and that a
 sleeping bed still carries its neighbours."""
 import numpy as np
 import pytest
 
-from hybridgran.scene import load_scene
-from hybridgran.sph.neighbours import NeighbourList
-from hybridgran.sph.sleep import awake_set, dummies_read, update_sleep
+from hybridgran.config.scene import load_scene
+from hybridgran.sph.kernels.neighbours import NeighbourList
+from hybridgran.sph.kernels.sleep import awake_set, dummies_read, update_sleep
 from hybridgran.sph.solver import Run
 
 S = 1e-3

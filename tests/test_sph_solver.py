@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from hybridgran.errors import InstabilityError
-from hybridgran.fileio import read_csv
-from hybridgran.scene import load_scene
-from hybridgran.sph import equations2d as eq
+from hybridgran.io.files import read_csv
+from hybridgran.config.scene import load_scene
+from hybridgran.sph.kernels import equations2d as eq
 from hybridgran.sph.solver import Run, run_collapse
 
 SMALL_BED = {"physics.dimension": 2, "column.width_m": 0.05, "column.height_m": 0.04, "sph.spacing_m": 0.0025,
@@ -150,8 +150,8 @@ def test_resume_from_checkpoint_reaches_the_same_deposit(one_sided, tmp_path):
 
 
 def test_two_sided_collapse_is_symmetric(tmp_path):
-    from hybridgran.collapse_output import half_profiles
-    from hybridgran.fileio import read_json
+    from hybridgran.collapse.output import half_profiles
+    from hybridgran.io.files import read_json
 
     sc = load_scene("two-sided", {"physics.dimension": 2, "sph.spacing_m": 0.005, "sph.t_end_s": 0.3, "output.figures": False,
                                   "physics.side_wall_friction": False})
@@ -163,7 +163,7 @@ def test_two_sided_collapse_is_symmetric(tmp_path):
     import meshio
 
     g = s["geometry"]
-    from hybridgran.collapse_output import CollapseGeometry
+    from hybridgran.collapse.geometry import CollapseGeometry
 
     geom = CollapseGeometry(**g)
     for frame in sorted((tmp_path / "frames").glob("*.vtu"))[::5]:
@@ -245,7 +245,7 @@ def test_a_slope_below_the_laws_friction_angle_stands_and_one_above_it_flows():
     embedded law). Tilting gravity tilts the bed's surface: at 20 deg the bed only strains
     elastically and comes to rest (no particle moves a quarter of a spacing); at 50 deg, past
     theta_max, its surface flows down to the lower wall (more than a spacing)."""
-    from hybridgran.law import law_mobilised_friction
+    from hybridgran.constitutive.kernels import law_mobilised_friction
 
     low_dx, low_ke, run = _tilted_bed(20.0)
     la = run.setup.law.arrays
@@ -267,7 +267,7 @@ def test_a_run_that_compiles_the_kernels_equals_one_that_loads_them(tmp_path):
     import subprocess
     import sys
 
-    script = ("from hybridgran.scene import load_scene\nfrom hybridgran.sph.solver import run_collapse\n"
+    script = ("from hybridgran.config.scene import load_scene\nfrom hybridgran.sph.solver import run_collapse\n"
               "import sys\nrun_collapse(load_scene('one-sided', {'column.width_m': 0.02, 'column.height_m': 0.015, "
               "'domain.length_m': 0.08, 'physics.settle_time_s': 0.03, 'sph.t_end_s': 0.1, 'output.vtu': False, "
               "'output.figures': False}), out_dir=sys.argv[1], progress=False)\n")

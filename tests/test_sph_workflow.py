@@ -3,7 +3,7 @@ import importlib.util
 import json
 from pathlib import Path
 
-from hybridgran.fileio import read_csv
+from hybridgran.io.files import read_csv
 
 WORKFLOWS = Path(__file__).resolve().parents[1] / "workflows"
 

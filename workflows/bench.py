@@ -19,7 +19,7 @@ from pathlib import Path
 
 
 def main(argv=None):
-    from hybridgran.bench import SECTIONS, SUITES, run_bench
+    from hybridgran.bench.suite import SECTIONS, SUITES, run_bench
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, type=Path)
@@ -34,7 +34,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     suite = "smoke" if args.smoke else args.suite
     if args.install_pysph:
-        from hybridgran.bench_peer import install_pysph
+        from hybridgran.bench.peer import install_pysph
 
         try:
             os.environ["HYBRIDGRAN_PYSPH_PYTHON"] = str(install_pysph(args.install_pysph))

@@ -1,6 +1,6 @@
 """Converged direct-DEM collapse in both engines, side by side (and beside an SPH run if given).
 
-Runs ``hybridgran crosscheck --preset full`` (grains of ``hybridgran.crosscheck.FULL_GRAIN_DIAMETER_M``,
+Runs ``hybridgran crosscheck --preset full`` (grains of ``hybridgran.dem.collapse.FULL_GRAIN_DIAMETER_M``,
 the size ``workflows/dem_grain_convergence.py`` found converged) for LAMMPS and LIGGGHTS on each
 scene, then writes the comparison report (``hybridgran report``) of all runs.
 
@@ -18,8 +18,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from hybridgran.crosscheck import FULL_GRAIN_DIAMETER_M, run_crosscheck
-from hybridgran.fileio import write_json
+from hybridgran.dem.collapse import FULL_GRAIN_DIAMETER_M, run_crosscheck
+from hybridgran.io.files import write_json
 
 SMOKE = {"column.width_m": 0.016, "column.height_m": 0.012, "domain.length_m": 0.06,
          "dem.grain_diameter_m": 2.5e-3, "dem.t_end_s": 0.3, "output.vtu": False}
@@ -40,7 +40,7 @@ def run_all(out, scenes, engines, *, preset="full", overrides=None, nprocs=1, sp
                 f"{s['n_steps']} steps, {s['wall_time_s']:.0f} s; runout {s['runout_m'] * 1e3:.1f} mm, "
                 f"final height {s['final_height_m'] * 1e3:.1f} mm, angle {s['angle_of_repose_deg']:.1f} deg")
     write_json(out / "dem_full.json", {"preset": preset, "overrides": overrides or {}, "runs": rows})
-    from hybridgran.report import build_report
+    from hybridgran.report.html import build_report
 
     path = build_report(dirs, out / "report")
     log(str(path))

@@ -1,5 +1,5 @@
 """Runout and final height of the SPH collapse against the aspect ratio a = H0/L0, in the channels
-of the published quasi-2-D column-collapse experiments (hybridgran.experiments says what of each
+of the published quasi-2-D column-collapse experiments (hybridgran.collapse.experiments says what of each
 source was confirmed, and where it was read).
 
 One-sided collapse (the right wall removed) at a = 0.5, 1, 2, 3 with H0 fixed at 60 mm (about the
@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.experiments import (BALMFORTH_KERSWELL_2005, CHANNELS, LAJEUNESSE_2005_FINAL_HEIGHT,
+from hybridgran.collapse.experiments import (BALMFORTH_KERSWELL_2005, CHANNELS, LAJEUNESSE_2005_FINAL_HEIGHT,
                                     LAJEUNESSE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT, LUBE_2005_RUNOUT,
                                     PAPER_CHANNEL_WIDTH_M)
 
@@ -49,7 +49,7 @@ CURVES = (("lube2005", LUBE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT),
 
 
 def lube_runout(a):
-    """(L∞ − L0)/L0 of Lube et al. 2005 (hybridgran.experiments)."""
+    """(L∞ − L0)/L0 of Lube et al. 2005 (hybridgran.collapse.experiments)."""
     return LUBE_2005_RUNOUT(a)
 
 
@@ -67,8 +67,8 @@ def scene_overrides(a, series, spacing, t_end, extra=None):
 
 def runout_change(run_dir, h0, window_s=0.1):
     """How far the front moved over the last ``window_s`` of the run (m), from profiles.csv."""
-    from hybridgran.deposit import runout
-    from hybridgran.fileio import read_csv
+    from hybridgran.collapse.deposit import runout
+    from hybridgran.io.files import read_csv
 
     prof = read_csv(Path(run_dir) / "profiles.csv")
     times = np.unique(prof["time_s"])
@@ -80,7 +80,7 @@ def runout_change(run_dir, h0, window_s=0.1):
 
 
 def run_one(a, series, spacing, t_end, out_dir, role="sweep", law=None, extra=None):
-    from hybridgran.scene import load_scene
+    from hybridgran.config.scene import load_scene
     from hybridgran.sph.solver import run_collapse
 
     over = scene_overrides(a, series, spacing, t_end, extra)
@@ -157,7 +157,7 @@ def plot(rows, path):
     import matplotlib.pyplot as plt
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-    from hybridgran.fileio import atomic_path
+    from hybridgran.io.files import atomic_path
 
     grid = np.geomspace(0.4, 4.0, 300)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -247,9 +247,9 @@ def main(argv=None):
     parser.add_argument("--smoke", action="store_true",
                         help="coarse (8 mm), short, first series only, no convergence runs: a check that it runs")
     args = parser.parse_args(argv)
-    from hybridgran.config import parse_overrides
-    from hybridgran.fileio import write_csv, write_json
-    from hybridgran.scene import SCHEMA
+    from hybridgran.config.schema import parse_overrides
+    from hybridgran.io.files import write_csv, write_json
+    from hybridgran.config.scene import SCHEMA
 
     extra = parse_overrides(args.set, SCHEMA)
     spacing, t_end = (8e-3, 0.05) if args.smoke else (args.spacing, args.t_end)

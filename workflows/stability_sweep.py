@@ -1,7 +1,7 @@
 """The SPH numerical-stability stress test on its own: time-step safety factor x resolution x aspect
 ratio (0.5-4) x initial packing (0.52-0.62) x law stiffness (A1..A3 scaled), long runs (10 collapse
 times, no stop at rest) and disordered starts; every case classified stable / unstable-diagnosed /
-crashed (see hybridgran.bench_stability). Cases run through Dask (a local cluster, or --scheduler
+crashed (see hybridgran.bench.stability). Cases run through Dask (a local cluster, or --scheduler
 ADDRESS for a cluster across machines; the output folder must then be shared) when dask.distributed
 is installed, else a process pool.
 
@@ -22,12 +22,12 @@ SMOKE = {"dt_factors": (1.0, 3.0), "spacings": (2.5e-3,), "aspect_ratios": (2.0,
 
 
 def run_sweep(out, *, smoke=False, scene="one-sided", workers=2, scheduler=None, grid_overrides=None):
-    from hybridgran.bench import SUITES
-    from hybridgran.bench_plots import stability_map
-    from hybridgran.bench_stability import build_cases, map_cases, summarise
-    from hybridgran.bench_tables import write_tables
-    from hybridgran.fileio import write_json
-    from hybridgran.scene import load_scene
+    from hybridgran.bench.suite import SUITES
+    from hybridgran.bench.plots import stability_map
+    from hybridgran.bench.stability import build_cases, map_cases, summarise
+    from hybridgran.bench.tables import write_tables
+    from hybridgran.io.files import write_json
+    from hybridgran.config.scene import load_scene
 
     suite = SUITES["smoke" if smoke else "full"]
     grid = suite.stability if not smoke else replace(suite.stability, **SMOKE)

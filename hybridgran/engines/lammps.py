@@ -1,7 +1,8 @@
 """LAMMPS through the PyPI ``lammps`` wheel: its ``lmp`` launcher (the Python module's executable),
 optionally under the wheel's own mpich ``mpirun``; and the in-process module for tests and probes.
 
-Decks in ``lammps_inputs/`` are the single source of truth; Python only substitutes ``-var`` values.
+Decks in ``lammps_inputs/`` (installed as ``hybridgran/engines/decks``) are the single source of the
+physics; Python only substitutes ``-var`` values.
 """
 import ctypes
 import importlib.metadata
@@ -15,11 +16,11 @@ from pathlib import Path
 
 from hybridgran.errors import EngineError
 
-DECK_DIR = Path(__file__).resolve().parents[2] / "lammps_inputs"
+DECK_DIR = Path(__file__).resolve().parent / "decks"  # a link to lammps_inputs/ in the source tree
 
 
 def deck_path(name):
-    """Path of a deck in ``lammps_inputs/`` (installed editable or run from the source tree)."""
+    """Path of a deck shipped with the package (``lammps_inputs/`` of the source tree)."""
     path = DECK_DIR / name
     if not path.is_file():
         raise EngineError(f"LAMMPS deck {name!r} not found in {DECK_DIR}")

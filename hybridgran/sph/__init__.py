@@ -1,6 +1,6 @@
 """Numba SPH continuum solver for the granular collapse (paper section 2.2, eqs 10-13).
 
-Entry points: :func:`run_collapse` (a scene from :func:`hybridgran.scene.load_scene`, a law, a
+Entry points: :func:`run_collapse` (a scene from :func:`hybridgran.config.scene.load_scene`, a law, a
 materials file, an output folder) and the ``hybridgran collapse`` subcommand (:mod:`.cli`).
 Modules: ``smoothing`` (Wendland C2), ``neighbours`` (cell lists), ``constitutive`` (law-based
 quasi-static stress, kinetic-theory stress), ``equations2d`` (the SPH kernels), ``walls`` (dummy

@@ -1,7 +1,7 @@
 """The SPH collapse: form the bed by settling with all walls, remove the walls named by the scene at
 t = 0, integrate until the deposit is at rest or t_end. Python owns the loop, the outputs, the
-checks and the progress bar; :mod:`hybridgran.sph.equations2d` (plane strain, ``dimension = 2``)
-and :mod:`hybridgran.sph.equations3d` (the channel's depth resolved, ``dimension = 3``) own the
+checks and the progress bar; :mod:`hybridgran.sph.kernels.equations2d` (plane strain, ``dimension = 2``)
+and :mod:`hybridgran.sph.kernels.equations3d` (the channel's depth resolved, ``dimension = 3``) own the
 arithmetic.
 
 One step (symplectic Euler, stress updated with the newest velocity):
@@ -25,21 +25,22 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.collapse_output import CollapseGeometry, CollapseRecorder
-from hybridgran.console import progress_wanted
-from hybridgran.deposit import is_at_rest
+from hybridgran.collapse.geometry import CollapseGeometry, floor_span
+from hybridgran.collapse.output import CollapseRecorder
+from hybridgran.io.console import progress_wanted
+from hybridgran.collapse.deposit import is_at_rest
 from hybridgran.errors import InputError, InstabilityError
-from hybridgran.fileio import atomic_path
-from hybridgran.law import Law
-from hybridgran.materials import load_materials
-from hybridgran.sph import equations2d as eq
-from hybridgran.sph import equations3d as eq3
-from hybridgran.sph.checks import all_sound, first_bad, step_limits
-from hybridgran.sph.constitutive import Kinetic, QuasiStatic, elastic_moduli_table
-from hybridgran.sph.neighbours import NO_SLEEPERS, NeighbourList
-from hybridgran.sph.sleep import asleep_mask, awake_set, dummies_read, update_sleep
-from hybridgran.sph.smoothing import SUPPORT, w2, w3
-from hybridgran.sph.walls import WALL_NAMES, extrude_over_depth, floor_span, n_layers, wall_particles
+from hybridgran.io.files import atomic_path
+from hybridgran.constitutive.lawfile import Law
+from hybridgran.config.materials import load_materials
+from hybridgran.sph.kernels import equations2d as eq
+from hybridgran.sph.kernels import equations3d as eq3
+from hybridgran.sph.kernels.checks import all_sound, first_bad, step_limits
+from hybridgran.sph.kernels.constitutive import Kinetic, QuasiStatic, elastic_moduli_table
+from hybridgran.sph.kernels.neighbours import NO_SLEEPERS, NeighbourList
+from hybridgran.sph.kernels.sleep import asleep_mask, awake_set, dummies_read, update_sleep
+from hybridgran.sph.kernels.smoothing import SUPPORT, w2, w3
+from hybridgran.sph.walls import WALL_NAMES, extrude_over_depth, n_layers, wall_particles
 
 CHECKPOINT = "checkpoint.npz"
 CHECKPOINT_VERSION = 2
@@ -782,7 +783,7 @@ def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False,
         if out_dir is not None and run.recorder.last is not None:
             run.finish()
         elif out_dir is not None:
-            from hybridgran.fileio import write_json
+            from hybridgran.io.files import write_json
             write_json(Path(out_dir) / "summary.json", run.summary())
         raise
     run.wall_time = time.perf_counter() - start

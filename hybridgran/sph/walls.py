@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-from hybridgran.sph.equations2d import FLOOR, LEFT, RIGHT
+from hybridgran.collapse.geometry import floor_span
+from hybridgran.sph.kernels.equations2d import FLOOR, LEFT, RIGHT
 
 WALL_NAMES = {"floor": FLOOR, "left": LEFT, "right": RIGHT}
 
@@ -18,19 +19,6 @@ WALL_NAMES = {"floor": FLOOR, "left": LEFT, "right": RIGHT}
 def n_layers(support, spacing):
     """Layers of dummies needed for a full kernel support behind a wall face."""
     return int(math.ceil(support / spacing - 1e-9))
-
-
-def floor_span(width, floor_length, removed):
-    """(x_lo, x_hi) of the floor face for the walls that will be removed."""
-    removed = set(removed)
-    if removed == {"right"}:
-        return 0.0, max(floor_length, width)
-    if removed == {"left"}:
-        return min(width - floor_length, 0.0), width
-    if removed == {"left", "right"}:
-        half = 0.5 * max(floor_length, width)
-        return 0.5 * width - half, 0.5 * width + half
-    return 0.0, width
 
 
 def wall_particles(spacing, n_columns, wall_height, span, layers):

@@ -1,0 +1,6 @@
+"""``python -m hybridgran.cli``: the command line."""
+import sys
+
+from hybridgran.cli import main
+
+sys.exit(main())

@@ -1,0 +1,161 @@
+"""The constitutive law of eqs 1-6 with A1..A6 fitted as smooth functions of scalar strain and bulk
+density, and its versioned JSON file (:class:`Law`); its Numba form is :mod:`.kernels`.
+
+Sign convention (project-wide): stress AND strain are compressive positive (soil mechanics; eq 7 as
+written, eqs 8-9 with face 1 the lower face), engineering shear strains, 6-vectors ordered
+(xx, yy, zz, xy, yz, zx). With it A1..A4 come out positive.
+
+Functional form, for each coefficient k (the secant modulus times strain is a sum of saturating
+exponentials, linear in the fitted coefficients)::
+
+    A_k(e, rho) = F_k(e, t) / e,   t = (clip(rho, rho_lo, rho_hi) - rho_lo) / (rho_hi - rho_lo),
+    F_k = sum_{i<5} (1 - exp(-e / e_i)) (c[k, i, 0] (1 - t) + c[k, i, 1] t)
+
+with fixed strain scales e_i spaced geometrically over the data's strain range, linear in density
+between the loosest and densest states of the data (c[..., 0] at rho_lo, c[..., 1] at rho_hi). Each basis function
+is linear at small strain (A_k -> sum c/e_i: an elastic modulus) and saturates at large strain
+(A_k ~ F/e: a frictional plateau), so the law stays finite and smooth outside the data instead of
+blowing up like a polynomial. e is the scalar normal strain e_n = |(exx, eyy, ezz)| for A1, A2
+and the scalar shear strain e_s = |(gxy, gyz, gzx)| for A3..A6. F_k is the stress (A1..A3, Pa)
+or stress ratio (A4..A6, -) that the term contributes, which is what the fit matches (fitting the
+raw A's would chase their poles where a strain component changes sign). For A4, F4 is the
+mobilised friction tau/P in simple shear.
+"""
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from hybridgran.constitutive.kernels import LawArrays
+from hybridgran.errors import InputError
+from hybridgran.io.files import read_json, write_json
+
+FORMAT = "hybridgran-law"
+VERSION = 1
+N_STRAIN_SCALES = 5   # saturating basis functions per coefficient
+N_DENSITY_POWERS = 2  # weights at the loosest and densest data
+BRANCHES = ("loading", "unloading")
+COEFFICIENTS = ("A1", "A2", "A3", "A4", "A5", "A6")
+UNITS = {"A1": "Pa", "A2": "Pa", "A3": "Pa", "A4": "1", "A5": "1", "A6": "1"}
+
+
+def basis(e, rho, scales, rho_lo, rho_hi):
+    """Design functions phi_ij(e, rho) with A_k = sum_ij c_ij phi_ij, (n, N_STRAIN_SCALES, 2) (numpy)."""
+    e = np.asarray(e, float)[:, None]
+    scales = np.asarray(scales, float)[None, :]
+    x = e / scales
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = np.where(x > 1e-12, -np.expm1(-x) / np.where(e > 0, e, 1.0), 1.0 / scales)
+    t = (np.clip(np.asarray(rho, float), rho_lo, rho_hi) - rho_lo) / (rho_hi - rho_lo) if rho_hi > rho_lo else \
+        np.full(len(e), 0.5)
+    return np.stack([phi * (1 - t[:, None]), phi * t[:, None]], axis=-1)
+
+
+class Law:
+    """A fitted law: evaluates A1..A6 and eqs 1-6 in Python and hands the SPH its array form."""
+
+    def __init__(self, data):
+        self.data = validate_law(data)
+        lo, hi = self.data["valid_range"]["bulk_density_kgm3"]
+        coef = np.zeros((len(BRANCHES), 6, N_STRAIN_SCALES, N_DENSITY_POWERS))
+        for b, name in enumerate(BRANCHES):
+            branch = self.data["branches"].get(name) or self.data["branches"]["loading"]
+            for k, key in enumerate(COEFFICIENTS):
+                coef[b, k] = np.asarray(branch[key]["c"], float)
+        scales = np.array([self.data["strain_scales"]["normal"], self.data["strain_scales"]["shear"]], float)
+        (en_lo, en_hi), (es_lo, es_hi) = self.data["valid_range"]["normal_strain"], self.data["valid_range"]["shear_strain"]
+        self.arrays = LawArrays(coef, scales, float(lo), float(hi), float(en_lo), float(en_hi), float(es_lo), float(es_hi))
+
+    @classmethod
+    def load(cls, path=None):
+        """Read a law JSON; ``None`` gives the embedded default shipped with the package."""
+        if path is None:
+            path = default_law_path()
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"{path}: law file not found")
+        try:
+            data = read_json(path)
+        except ValueError as exc:
+            raise InputError(f"{path}: not valid JSON ({exc})") from None
+        law = cls(data)
+        law.path = path
+        return law
+
+    def save(self, path):
+        return write_json(path, self.data)
+
+    def coefficients(self, e_n, e_s, rho_b, branch="loading"):
+        """A1..A6 (n, 6) in SI for arrays of scalar strains and bulk densities (numpy evaluation)."""
+        b = BRANCHES.index(branch)
+        la = self.arrays
+        e_n, e_s, rho_b = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (e_n, e_s, rho_b)))
+        dens = (la.rho_lo, la.rho_hi)
+        phin = basis(e_n, rho_b, la.scales[0], *dens)
+        phis = basis(e_s, rho_b, la.scales[1], *dens)
+        out = np.empty((len(e_n), 6))
+        for k in range(6):
+            phi = phin if k < 2 else phis
+            out[:, k] = np.einsum("nij,ij->n", phi, la.coef[b, k])
+        return out
+
+    def stress(self, strain, rho_b, branch="loading"):
+        """Eqs 1-6 for strains (n, 6) and densities (n,): stresses (n, 6) in Pa, compressive positive."""
+        strain = np.atleast_2d(np.asarray(strain, float))
+        e_n = np.linalg.norm(strain[:, :3], axis=1)
+        e_s = np.linalg.norm(strain[:, 3:], axis=1)
+        a = self.coefficients(e_n, e_s, rho_b, branch)
+        return stress_from_coefficients(a, strain)
+
+    @property
+    def valid_density_range(self):
+        return tuple(self.data["valid_range"]["bulk_density_kgm3"])
+
+
+def stress_from_coefficients(a, strain):
+    """Eqs 1-6 with given A's (n, 6) and strains (n, 6) -> stresses (n, 6)."""
+    exx, eyy, ezz, gxy, gyz, gzx = strain.T
+    sx = a[:, 0] * exx + a[:, 1] * (eyy + ezz) + a[:, 2] * (gxy + gzx)
+    sy = a[:, 0] * eyy + a[:, 1] * (exx + ezz) + a[:, 2] * (gxy + gyz)
+    sz = a[:, 0] * ezz + a[:, 1] * (eyy + exx) + a[:, 2] * (gzx + gyz)
+    p = np.sqrt(sx**2 + sy**2 + sz**2)
+    txy = (a[:, 3] * gxy + a[:, 4] * gzx + a[:, 5] * gyz) * p
+    tyz = (a[:, 3] * gyz + a[:, 4] * gxy + a[:, 5] * gzx) * p
+    tzx = (a[:, 3] * gzx + a[:, 4] * gyz + a[:, 5] * gxy) * p
+    return np.column_stack([sx, sy, sz, txy, tyz, tzx])
+
+
+def default_law_path():
+    from importlib import resources
+
+    return Path(str(resources.files("hybridgran") / "data" / "laws" / "default_law.json"))
+
+
+def validate_law(data):
+    """Check format, version and shapes; raise InputError naming the field."""
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise InputError(f"law file: 'format' must be {FORMAT!r}, got {data.get('format') if isinstance(data, dict) else data!r}")
+    if data.get("version") != VERSION:
+        raise InputError(f"law file: 'version' is {data.get('version')!r}; this hybridgran reads version {VERSION} "
+                         f"(re-run 'hybridgran calibrate' to write one)")
+    for key in ("branches", "strain_scales", "valid_range"):
+        if key not in data:
+            raise InputError(f"law file: missing field {key!r}")
+    if "loading" not in data["branches"]:
+        raise InputError("law file: 'branches' must contain 'loading'")
+    for name, branch in data["branches"].items():
+        if name not in BRANCHES:
+            raise InputError(f"law file: unknown branch {name!r}; allowed {list(BRANCHES)}")
+        for key in COEFFICIENTS:
+            c = np.asarray(branch.get(key, {}).get("c", []), float)
+            if c.shape != (N_STRAIN_SCALES, N_DENSITY_POWERS) or not np.all(np.isfinite(c)):
+                raise InputError(f"law file: branches.{name}.{key}.c must be a finite "
+                                 f"{N_STRAIN_SCALES}x{N_DENSITY_POWERS} array")
+    for key in ("normal", "shear"):
+        scales = np.asarray(data["strain_scales"].get(key, []), float)
+        if scales.shape != (N_STRAIN_SCALES,) or not np.all(scales > 0):
+            raise InputError(f"law file: strain_scales.{key} must be {N_STRAIN_SCALES} positive strains")
+    lo, hi = data["valid_range"].get("bulk_density_kgm3", (0, 0))
+    if not 0 < lo <= hi:
+        raise InputError(f"law file: valid_range.bulk_density_kgm3 must satisfy 0 < lo <= hi, got {[lo, hi]}")
+    return data

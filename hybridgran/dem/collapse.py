@@ -1,0 +1,476 @@
+"""Direct-DEM cross-check of the collapse: the SPH scene reproduced grain by grain in LAMMPS or
+LIGGGHTS, written in the SPH collapse's formats by :mod:`hybridgran.collapse.output`.
+
+Grain scale. 200 um beads in the 80 x 59 x 5 mm bed are about 3.4 million grains; the cross-check
+uses scaled-up grains (``[dem] grain_diameter_m``) with the materials file's density, contact
+constants and size spread (a coarse-grained DEM). Every output states the grain size and count.
+``workflows/dem_grain_convergence.py`` measured, on the half-size bed (LIGGGHTS, 2 / 1.5 / 1 mm,
+679 / 1,717 / 6,098 grains, 15 / 20 / 29 grains high): the final profile h/H0(x/L0) changes by
+0.057 then 0.027 H0 (L2), the front where h = 10 % H0 stays at 1.5 L0 within 4 %; the angle of
+repose still falls (35 -> 32 deg) as the depth holds more grains (2.5 -> 5), and the 2 %-of-H0
+runout keeps growing, since 2 % of H0 is less than one grain until H0/d > 50 (any grain extends it).
+
+The contact-model mapping between the engines is documented in :mod:`hybridgran.engines.liggghts`.
+
+Depth. ``[dem] depth_treatment = "walls"`` (default): frictional front and back walls ``depth_m``
+apart (the paper's 5 mm channel; the side walls are part of the physics, DIGEST); ``"periodic"``: a
+periodic depth without walls. The floor is a flat wall with the wall friction and rolling resistance.
+
+Presets (scene overrides applied under the user's ``--set``):
+
+* ``quick``: the scene at half size (column and floor; the same aspect ratio and 5 mm channel) with
+  1.5 mm grains: the paper bed becomes 40 x 29.5 mm, about 1,750 grains, 20 grains high and 3.3
+  across the depth; one to three minutes on 2 cores. (2 mm grains, 2.5 across the depth, jam: the
+  full-size bed stood as a cliff held by the front and back walls in LAMMPS.)
+* ``full``: the converged grain size, :data:`FULL_GRAIN_DIAMETER_M` (about 25,000 grains on the
+  paper bed), run from ``workflows/dem_collapse_converged.py``.
+
+Stages (all in the decks ``lammps_inputs/collapse.in`` and ``collapse.liggghts.in``): random
+placement, settling with every wall in place, levelling at the column height, settling again, removal
+of the scene's walls at t = 0, collapse until at rest (kinetic energy below 1e-4 of the potential
+energy released) or ``[dem] t_end_s``. Output times are t = step * dt after the removal.
+"""
+import argparse
+import functools
+import json
+import math
+import platform
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hybridgran import __version__
+from hybridgran.collapse import geometry
+from hybridgran.collapse.geometry import CollapseGeometry
+from hybridgran.collapse.output import PACKING_COLORMAP, PACKING_RANGE, CollapseRecorder
+from hybridgran.io.dumps import iter_frames
+from hybridgran.errors import EngineError, InputError
+from hybridgran.io.figures import pyplot, save_png, stacked_panels
+from hybridgran.io.files import atomic_path
+from hybridgran.config.materials import Materials, load_materials
+from hybridgran.config.scene import Scene, load_scene
+
+ENGINES = ("lammps", "liggghts")
+DECKS = {"lammps": "collapse.in", "liggghts": "collapse.liggghts.in"}
+QUICK_GRAIN_DIAMETER_M = 1.5e-3
+QUICK_SCALE = 0.5                   # quick: the scene's column and floor at half size, same depth
+FULL_GRAIN_DIAMETER_M = 1.0e-3      # see workflows/dem_grain_convergence.py
+PRESETS = {
+    "quick": {"dem.grain_diameter_m": QUICK_GRAIN_DIAMETER_M},
+    "full": {"dem.grain_diameter_m": FULL_GRAIN_DIAMETER_M},
+}
+PRESET_SCALE = {"quick": QUICK_SCALE, "full": 1.0}
+SCALED_KEYS = ("column.width_m", "column.height_m", "domain.length_m")
+# [dem] keys this module reads, with the defaults hybridgran.config.scene.DEM_FIELDS declares for them
+DEM_DEFAULTS = {"grain_diameter_m": QUICK_GRAIN_DIAMETER_M, "depth_treatment": "walls", "dt_factor": 0.2,
+                "t_end_s": 2.0, "output_interval_s": 0.01, "seed": 4242, "liggghts_rolling": "epsd2"}
+MAX_GRAINS = 2_000_000
+ASSUMED_PACKING = 0.55              # only to size the run before it starts (the deck's phi_settled)
+GRID_CELL_DIAMETERS = 0.5           # packing grid spacing, grain diameters
+GRID_KERNEL_DIAMETERS = 1.0         # Gaussian coarse-graining width (standard deviation), diameters
+
+
+# ---- inputs -------------------------------------------------------------------------------------
+def resolve_scene(scene, preset="quick", overrides=None):
+    """The scene as the preset runs it, with the user's overrides (``{'section.key': v}`` or
+    ``['section.key=value', ...]``) on top.
+
+    ``quick`` scales the column width, height and floor length by :data:`QUICK_SCALE` (same aspect
+    ratio, same channel depth) and sets 1.5 mm grains; a length the user sets is taken as given.
+    ``full`` keeps the scene's size and sets :data:`FULL_GRAIN_DIAMETER_M`.
+    """
+    if preset not in PRESETS:
+        raise InputError(f"preset {preset!r}: unknown; presets: {sorted(PRESETS)}")
+    if overrides is not None and not isinstance(overrides, dict):
+        from hybridgran.config.schema import parse_overrides
+        from hybridgran.config.scene import SCHEMA
+
+        overrides = parse_overrides(list(overrides), SCHEMA)
+    overrides = dict(overrides or {})
+    if isinstance(scene, Scene):
+        source, base = scene.source, dict(scene.values)
+    else:
+        source, base = scene, {}
+    plain = load_scene(source, {**base, **overrides})
+    merged = {**base, **PRESETS[preset]}
+    scale = PRESET_SCALE[preset]
+    if scale != 1.0:
+        merged.update({key: plain.values[key] * scale for key in SCALED_KEYS})
+    merged.update(overrides)
+    return load_scene(source, merged)
+
+
+def dem_settings(scene):
+    """The scene's [dem] section, with :data:`DEM_DEFAULTS` for keys it does not declare."""
+    return {**DEM_DEFAULTS, **dict(scene.dem)}
+
+
+def check_buildable(scene, materials):
+    """InputError unless the DEM engines can build ``scene`` with ``materials``' size spread."""
+    d = dem_settings(scene)["grain_diameter_m"]
+    d_max = d * (1.0 + materials.size_spread)
+    where = f"scene {scene.name!r}"
+    depth = scene.depth_m
+    periodic = dem_settings(scene)["depth_treatment"] == "periodic"
+    if not periodic and d_max >= depth:
+        raise InputError(f"{where}: grain diameter {d} m (largest {d_max:.3g} m) is not smaller than the "
+                         f"depth {depth} m between the front and back walls; use smaller grains "
+                         "(--set dem.grain_diameter_m=...) or a deeper channel")
+    if periodic and depth < 2.0 * d_max:
+        raise InputError(f"{where}: periodic depth {depth} m is less than two of the largest grains "
+                         f"({d_max:.3g} m); use smaller grains or a deeper channel")
+    for name, length in (("column.width_m", scene.width_m), ("column.height_m", scene.height_m)):
+        if length < 4.0 * d_max:
+            raise InputError(f"{where}: '{name}' = {length} m is less than four grains of {d_max:.3g} m; "
+                             "use smaller grains")
+    n = estimated_grains(scene, materials)
+    if n > MAX_GRAINS:
+        raise InputError(f"{where}: about {n:,} grains of {d} m; must be <= {MAX_GRAINS:,} (larger grains)")
+
+
+def estimated_grains(scene, materials):
+    """Grains in the settled column, at the packing the decks assume (the run reports the real count)."""
+    d = dem_settings(scene)["grain_diameter_m"]
+    v_grain = math.pi / 6.0 * d ** 3 * (1.0 + 1.5 * materials.size_spread ** 2)
+    return int(round(ASSUMED_PACKING * scene.width_m * scene.height_m * scene.depth_m / v_grain))
+
+
+def floor_span(scene):
+    """(x_lo, x_hi) of the scene's floor, as the SPH solver lays it."""
+    return geometry.floor_span(scene.width_m, scene.floor_length_m, scene.removed_walls)
+
+
+def time_step(scene, materials):
+    """dt = dt_factor * Rayleigh time of the smallest grain (materials.rayleigh_time_s)."""
+    return dem_settings(scene)["dt_factor"] * materials.rayleigh_time_s(dem_settings(scene)["grain_diameter_m"])
+
+
+def deck_variables(scene, materials, engine):
+    """The ``-var`` values of the engine's deck: scene geometry, materials, numerics. No physics here."""
+    dem = dem_settings(scene)
+    lo, hi = floor_span(scene)
+    removed = set(scene.removed_walls)
+    out = {
+        "col_xlo": 0.0, "col_xhi": scene.width_m, "col_h": scene.height_m, "depth": scene.depth_m,
+        "remove_left": int("left" in removed), "remove_right": int("right" in removed),
+        "floor_xlo": lo, "floor_xhi": hi,
+        "periodic_y": int(dem["depth_treatment"] == "periodic"),
+        "g": scene.physics["gravity_mps2"],
+        "d": dem["grain_diameter_m"], "spread": materials.size_spread, "rho": materials.density_kgm3,
+        "E": materials.youngs_modulus_Pa, "nu": materials.poisson_ratio, "rest": materials.restitution,
+        "mu": materials.friction, "muw": materials.wall_friction, "mur": materials.rolling_friction,
+        "dt": time_step(scene, materials),
+        "t_max": dem["t_end_s"], "output_dt": dem["output_interval_s"], "outdir": ".",
+    }
+    if engine == "lammps":
+        out["seed"] = dem["seed"]
+    else:
+        from hybridgran.engines.liggghts import prime_seeds
+
+        out.update({f"seed{k + 1}": p for k, p in enumerate(prime_seeds(dem["seed"], 7))})
+        out["rolling"] = dem["liggghts_rolling"]
+    return {k: (repr(float(v)) if isinstance(v, float) else v) for k, v in out.items()}
+
+
+def _engine(engine):
+    if engine not in ENGINES:
+        raise InputError(f"engine {engine!r}: unknown; engines: {', '.join(ENGINES)}")
+    if engine == "lammps":
+        from hybridgran.engines import lammps as module
+
+        if not module.lammps_available():
+            raise EngineError("LAMMPS not found: pip install 'lammps[mpi]' (the 'lmp' launcher)")
+        return module, module.deck_path(DECKS[engine]), "log.lammps", module.lammps_version()
+    from hybridgran.engines import lammps as lammps_module
+    from hybridgran.engines import liggghts as module
+
+    if not module.liggghts_available():
+        raise EngineError("LIGGGHTS executable 'liggghts' not found (looked at $HYBRIDGRAN_LIGGGHTS, PATH "
+                          "and /usr/bin/liggghts): install it with 'apt-get install liggghts'")
+    return module, lammps_module.deck_path(DECKS[engine]), "log.liggghts", module.liggghts_version()
+
+
+# ---- the run ------------------------------------------------------------------------------------
+def run_crosscheck(engine, scene="one-sided", preset="quick", overrides=None, out_dir="crosscheck",
+                   materials=None, nprocs=1, progress=None):
+    """Run the DEM collapse of ``scene`` in ``engine`` ('lammps' or 'liggghts') and write the shared
+    collapse outputs (summary.json, profiles.csv, VTU series, figures, packing_grid.npz) to
+    ``out_dir``; the engine's dumps and log stay in ``out_dir/dem``. Returns the summary dict.
+
+    scene: built-in name, TOML path or :class:`~hybridgran.config.scene.Scene`; preset: 'quick' | 'full';
+    overrides: ``{'section.key': value}`` or ``['section.key=value', ...]`` on top of the preset;
+    materials: a :class:`~hybridgran.config.materials.Materials`, a TOML path or None (glass beads);
+    progress: ``progress(stage, t_s)`` while the engine runs (stage 'settling' or 'collapse', t_s the
+    simulated time of the stage).
+    """
+    if engine not in ENGINES:
+        raise InputError(f"engine {engine!r}: unknown; engines: {', '.join(ENGINES)}")
+    scene = resolve_scene(scene, preset, overrides)
+    if not isinstance(materials, Materials):
+        materials = load_materials(materials)
+    check_buildable(scene, materials)
+    module, deck, log_name, version = _engine(engine)
+    out_dir = Path(out_dir)
+    run_dir = out_dir / "dem"
+    for old in [*run_dir.glob("dump.*.txt"), out_dir / "summary.json"]:
+        old.unlink(missing_ok=True)  # no summary.json in out_dir until this run has finished
+    variables = deck_variables(scene, materials, engine)
+    dt = float(variables["dt"])
+    outputs = CollapseOutputs(out_dir, run_dir, scene, materials, engine, dt)
+
+    def engine_progress(step):
+        outputs.poll()
+        if progress is not None:
+            stage = "collapse" if (run_dir / "dump.settled.txt").is_file() else "settling"
+            progress(stage, step * dt)
+
+    wall_time = module.run_deck(deck, variables, run_dir, nprocs=int(nprocs), progress=engine_progress,
+                                log_name=log_name)
+    return outputs.finish(wall_time=wall_time, version=version, preset=preset, nprocs=nprocs, deck=deck,
+                          deck_parameters=deck_parameters(run_dir / log_name))
+
+
+def _status(path):
+    """'key value key value ...' status line written by the deck -> dict of floats."""
+    try:
+        words = Path(path).read_text().split()
+    except OSError:
+        raise EngineError(f"{path}: the deck did not write its status line; see the log beside it") from None
+    return {words[i]: float(words[i + 1]) for i in range(0, len(words) - 1, 2)}
+
+
+def deck_parameters(log):
+    """The derived contact parameters the deck prints on its 'HYBRIDGRAN' line (kR, rest_liggghts, ...)."""
+    try:
+        text = Path(log).read_text(errors="replace")
+    except OSError:
+        return {}
+    for line in text.splitlines():
+        if line.startswith("HYBRIDGRAN "):
+            words = line.split()[1:]
+            out = {}
+            for key, value in zip(words[::2], words[1::2]):
+                try:
+                    out[key] = float(value)
+                except ValueError:
+                    out[key] = value
+            return out
+    return {}
+
+
+def _frame_step(path):
+    match = re.search(r"dump\.collapse\.(\d+)\.txt$", str(path))
+    return int(match.group(1)) if match else -1
+
+
+def _columns(path):
+    frame = next(iter_frames(path, "atoms"), None)
+    if frame is None:
+        raise EngineError(f"{path}: empty dump")
+    return frame.timestep, frame.columns
+
+
+def measured_initial_height(geometry, settled):
+    """H0 of the settled, levelled bed: the median free-surface height over the column's bins."""
+    from hybridgran.collapse.deposit import free_surface_profile
+
+    x = geometry.distance(settled["x"])
+    top = settled["z"] + settled["radius"]
+    xc, h = free_surface_profile(x, top, geometry.bin_width_m)
+    inside = h[(xc + 0.5 * geometry.bin_width_m) <= geometry.initial_width_m]
+    return float(np.median(inside if len(inside) else h))
+
+
+def front_position(geometry, cols, fraction):
+    """x (from the wall or centre line) where the final profile first falls below ``fraction`` * H0:
+    ``runout_m`` is this at 2 %, which is below one grain for H0/d < 50 (any grain then extends the
+    front); 10 % is the grain-size-robust front the convergence study also reports."""
+    from hybridgran.collapse.deposit import free_surface_profile
+
+    xc, h = free_surface_profile(geometry.distance(cols["x"]), cols["z"] + cols["radius"], geometry.bin_width_m)
+    low = np.nonzero(h < fraction * geometry.initial_height_m)[0]
+    return float((low[0] if len(low) else len(h)) * geometry.bin_width_m)
+
+
+def packing_grid(x, z, radius, depth_m, x_range, cell_m, kernel_m, z_max=None):
+    """Depth-averaged packing fraction on a regular x-z grid: grain volumes binned in cells of
+    ``cell_m`` (divided by cell area x depth), smoothed by a Gaussian of standard deviation
+    ``kernel_m`` and renormalised by the smoothed indicator of the grid, so the floor and end walls
+    (the grid's edges) do not dilute it (coarse-graining, Weinhart et al. 2012, Granul. Matter 14).
+
+    x, z, radius: (N,) m. Returns (x centres (nx,), z centres (nz,), phi (nx, nz))."""
+    from scipy.ndimage import gaussian_filter
+
+    top = float(np.max(z + radius)) if len(z) else cell_m
+    z_max = z_max or top + 4.0 * kernel_m
+    x_edges = np.arange(x_range[0], x_range[1] + cell_m, cell_m)
+    z_edges = np.arange(0.0, z_max + cell_m, cell_m)
+    volume = 4.0 / 3.0 * np.pi * radius ** 3
+    binned, _, _ = np.histogram2d(x, z, bins=[x_edges, z_edges], weights=volume)
+    raw = binned / (cell_m * cell_m * depth_m)
+    sigma = kernel_m / cell_m
+    phi = gaussian_filter(raw, sigma, mode="constant") / _grid_norm(raw.shape, sigma)
+    return 0.5 * (x_edges[1:] + x_edges[:-1]), 0.5 * (z_edges[1:] + z_edges[:-1]), phi
+
+
+@functools.lru_cache(maxsize=4)
+def _grid_norm(shape, sigma):
+    """The smoothed indicator of a grid (the same for every frame of a run: computed once)."""
+    from scipy.ndimage import gaussian_filter
+
+    norm = gaussian_filter(np.ones(shape), sigma, mode="constant")
+    norm.flags.writeable = False
+    return norm
+
+
+def _sample(xc, zc, phi, x, z):
+    ix = np.clip(np.round((x - xc[0]) / (xc[1] - xc[0])).astype(int), 0, len(xc) - 1)
+    iz = np.clip(np.round((z - zc[0]) / (zc[1] - zc[0])).astype(int), 0, len(zc) - 1)
+    return phi[ix, iz]
+
+
+class CollapseOutputs:
+    """The collapse's outputs, written frame by frame from the engine's dumps: :meth:`poll` while the
+    engine runs feeds every dump it has finished writing (reading, coarse-graining, profile and VTU
+    frame; with one engine rank this runs on another core, beside the engine), :meth:`finish` the
+    rest, the final state, the figures and summary.json."""
+
+    def __init__(self, out_dir, run_dir, scene, materials, engine, dt):
+        self.out_dir, self.run_dir = Path(out_dir), Path(run_dir)
+        self.scene, self.materials, self.engine, self.dt = scene, materials, engine, dt
+        self.d = dem_settings(scene)["grain_diameter_m"]
+        self.recorder = None
+        self.fed = set()
+        self.grids = {}
+        self.last = None            # (t, columns) of the last frame fed
+
+    def poll(self, finished=False):
+        """Feed the collapse dumps the engine has closed (all of them when ``finished``): a dump is
+        complete once the next one exists; the settled dump once the collapse's first one does."""
+        paths = sorted(self.run_dir.glob("dump.collapse.*.txt"), key=_frame_step)
+        if not finished:
+            paths = paths[:-1]
+        if self.recorder is None:
+            if not paths and not finished:
+                return
+            self._begin()
+        for path in paths:
+            if path.name not in self.fed:
+                step, cols = _columns(path)
+                self._add(step * self.dt, cols)
+                self.fed.add(path.name)
+
+    def _begin(self):
+        """Geometry from the settled, levelled bed (H0 measured), the recorder and the grid's extent."""
+        _, self.settled = _columns(self.run_dir / "dump.settled.txt")
+        geometry = CollapseGeometry.for_box(self.scene.removed_walls, self.scene.width_m, self.scene.height_m, self.d)
+        h0 = measured_initial_height(geometry, self.settled)
+        self.geometry = CollapseGeometry.for_box(self.scene.removed_walls, self.scene.width_m, h0, self.d)
+        output = self.scene.output
+        self.recorder = CollapseRecorder(self.out_dir, self.geometry, engine=self.engine, vtu=output["vtu"],
+                                         figures=output["figures"])
+        self.cell, self.kernel = GRID_CELL_DIAMETERS * self.d, GRID_KERNEL_DIAMETERS * self.d
+        self.z_max = float(np.max(self.settled["z"] + self.settled["radius"])) + 4.0 * self.kernel
+        if output["figures"]:
+            pyplot()  # imported now, while the engine runs, rather than after it
+
+    def _add(self, t, cols):
+        n0 = len(self.settled["id"])
+        if len(cols["id"]) != n0:
+            raise EngineError(f"{self.run_dir}: {len(cols['id'])} grains at t = {t:.4g} s, {n0} after settling")
+        lo, hi = floor_span(self.scene)
+        self.xc, self.zc, phi = packing_grid(cols["x"], cols["z"], cols["radius"], self.scene.depth_m, (lo, hi),
+                                             self.cell, self.kernel, self.z_max)
+        packing = _sample(self.xc, self.zc, phi, cols["x"], cols["z"])
+        positions = np.column_stack([cols["x"], cols["y"], cols["z"]])
+        velocity = np.column_stack([cols["vx"], cols["vy"], cols["vz"]])
+        self.recorder.add_frame(t, positions, cols["radius"], velocity=velocity, packing=packing,
+                                point_data={"radius": cols["radius"]})
+        self.grids[t] = phi
+        self.last = (t, cols)
+
+    def finish(self, *, wall_time, version, preset, nprocs, deck, deck_parameters):
+        """After the engine: the remaining dumps, the final state, packing_grid.*, figures, summary.json."""
+        self.poll(finished=True)
+        settle, collapse = _status(self.run_dir / "settle.txt"), _status(self.run_dir / "collapse.txt")
+        final_step, final = _columns(self.run_dir / "dump.final.txt")
+        if self.last is None or final_step * self.dt > self.last[0] + 0.5 * self.dt:
+            self._add(final_step * self.dt, final)
+        final_t, final = self.last
+        scene, materials, geometry, recorder, d = self.scene, self.materials, self.geometry, self.recorder, self.d
+        deposit = recorder.deposit()
+        n_scattered = int(np.count_nonzero(geometry.distance(final["x"]) >= deposit["runout_m"]))
+        n = len(self.settled["id"])
+        h0 = geometry.initial_height_m
+        summary = {
+            "engine": self.engine,
+            "scene": scene.name,
+            "preset": preset,
+            "preset_scale": PRESET_SCALE.get(preset, 1.0),
+            "grain_diameter_m": d,
+            "grain_size_spread": materials.size_spread,
+            "n_particles": n,
+            "n_particles_final": len(final["id"]),
+            "n_particles_placed": int(settle.get("placed", n)),
+            "grains_across_depth": scene.depth_m / d,
+            "grains_high": h0 / d,
+            "n_scattered": n_scattered,
+            "front_10pct_m": front_position(geometry, final, 0.10),
+            "depth_treatment": dem_settings(scene)["depth_treatment"],
+            "floor": "flat frictional wall (wall friction and rolling resistance of the materials file)",
+            "dt_s": self.dt,
+            "n_steps": int(final_step),
+            "n_settle_steps": int(settle["step"]),
+            "settled": bool(settle["settled"]),
+            "t_end_s": final_t,
+            "wall_time_s": wall_time,
+            "nprocs": int(nprocs),
+            "at_rest": bool(collapse["atrest"]),
+            "kinetic_energy_J": collapse["ke"] + collapse["rke"],
+            "released_potential_energy_J": collapse["dpe"],
+            "initial_width_m": geometry.initial_width_m,
+            "initial_height_m": h0,
+            "scene_height_m": scene.height_m,
+            "materials": {**materials.as_dict(), "dem_grain_diameter_m": d},
+            "deck": str(deck),
+            "deck_parameters": deck_parameters,
+            "versions": {self.engine: version, "hybridgran": __version__, "python": platform.python_version(),
+                         "numpy": np.__version__},
+            "packing_grid": {"file": "packing_grid.npz", "cell_m": self.cell, "kernel_sigma_m": self.kernel,
+                             "colour_range": list(PACKING_RANGE)},
+            "dumps": "dem/dump.collapse.<step>.txt (t = step * dt_s), dem/dump.settled.txt, dem/dump.final.txt",
+        }
+        pick = _write_grids(self.out_dir, recorder, self.grids, self.xc, self.zc)
+        jobs = [lambda: _plot_grids(self.out_dir, self.grids, pick, self.xc, self.zc, summary)] if scene.output["figures"] else []
+        return recorder.finish(summary, extra_figures=jobs)
+
+
+def _write_grids(out_dir, recorder, grids, xc, zc):
+    """packing_grid.npz: the coarse-grained maps at the map times and the last; returns their times."""
+    times = sorted(grids)
+    pick = sorted({min(times, key=lambda t: abs(t - m)) for m in recorder.map_times_s if m <= times[-1] * 1.5}
+                  | {times[-1]})
+    arrays = {"x_m": xc, "z_m": zc, "times_s": np.array(pick)}
+    arrays.update({f"phi_{i}": grids[t] for i, t in enumerate(pick)})
+    with atomic_path(Path(out_dir) / "packing_grid.npz") as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+    return pick
+
+
+def _plot_grids(out_dir, grids, pick, xc, zc, summary):
+    """packing_grid.png: the maps of packing_grid.npz; returns its path."""
+    fig, axes, cax = stacked_panels(len(pick), (xc[-1] - xc[0]) / max(zc[-1], 1e-12))
+    for ax, t in zip(axes, pick):
+        im = ax.imshow(grids[t].T, origin="lower", extent=(xc[0], xc[-1], zc[0], zc[-1]),
+                       cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0], vmax=PACKING_RANGE[1], aspect="equal")
+        ax.set_title(f"{summary['engine']}  t = {t:.3f} s  ({summary['n_particles']} grains of "
+                     f"{summary['grain_diameter_m'] * 1e3:.2g} mm)", fontsize=8)
+        ax.set_ylabel("z (m)")
+        ax.set_ylim(0, zc[-1])
+    axes[-1].set_xlabel("x (m)")
+    fig.colorbar(im, cax=cax, label="packing fraction (coarse-grained)")
+    return save_png(fig, Path(out_dir) / "packing_grid.png", dpi=120)

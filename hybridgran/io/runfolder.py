@@ -1,0 +1,193 @@
+"""A collapse run's output folder, read back and validated: ``summary.json`` (the one summary schema
+every engine writes, :data:`SUMMARY_SCHEMA`), ``profiles.csv`` and its packing-fraction PNGs."""
+import csv
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hybridgran.errors import InputError
+
+ENGINES = ("sph", "lammps", "liggghts")
+DEM_ENGINES = ("lammps", "liggghts")
+PROFILE_COLUMNS = ("time_s", "x_m", "height_m")
+SUMMARY_SCHEMA = {  # the fields every collapse summary.json carries (SPH and DEM alike): field -> kind
+    "engine": "engine", "scene": "str", "n_particles": "count", "n_steps": "count",
+    "t_end_s": "number", "wall_time_s": "number", "initial_width_m": "positive",
+    "initial_height_m": "positive", "runout_m": "measure", "final_height_m": "measure",
+    "angle_of_repose_deg": "measure", "at_rest": "bool",
+}
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@dataclass(frozen=True)
+class CollapseRun:
+    """One collapse run read from its output directory; lengths in m, times in s.
+
+    profiles: {time_s: (x (M,), h (M,))} sorted by time, each profile sorted by x.
+    ``measure`` fields written as null (NaN in the engine) read as NaN.
+    """
+
+    path: Path
+    label: str
+    summary: dict
+    profiles: dict
+    packing_maps: tuple
+    two_sided: bool
+    sidedness_assumed: bool
+    L0_m: float
+
+    @property
+    def engine(self):
+        return self.summary["engine"]
+
+    @property
+    def H0_m(self):
+        return float(self.summary["initial_height_m"])
+
+    @property
+    def aspect_ratio(self):
+        return self.H0_m / self.L0_m
+
+    @property
+    def times(self):
+        return np.array(sorted(self.profiles))
+
+    @property
+    def final_profile(self):
+        return self.profiles[max(self.profiles)]
+
+    def measure(self, name):
+        value = self.summary.get(name)
+        return float("nan") if value is None else float(value)
+
+
+def load_run(run_dir):
+    """Read and validate one run directory; raise InputError naming the file and what is wrong."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"{run_dir}: not a directory (each DIR is the output folder of one collapse run)")
+    summary = _read_summary(run_dir / "summary.json")
+    profiles = _read_profiles(run_dir / "profiles.csv")
+    two_sided, assumed = _sidedness(summary)
+    L0 = float(summary["initial_width_m"])
+    maps = tuple(sorted((p for p in run_dir.iterdir()
+                         if p.is_file() and p.suffix.lower() == ".png" and "packing" in p.name.lower()),
+                        key=lambda p: _natural_key(p.name)))
+    label = f"{summary['engine']}: {run_dir.resolve().name}"
+    return CollapseRun(run_dir, label, summary, profiles, maps, two_sided, assumed, L0)
+
+
+def _read_summary(path):
+    if not path.is_file():
+        raise InputError(f"{path}: missing (a run directory needs summary.json, profiles.csv and "
+                         f"its packing-fraction PNGs)")
+    try:
+        summary = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot be read ({exc})") from None
+    if not isinstance(summary, dict):
+        raise InputError(f"{path}: must hold a JSON object, not {type(summary).__name__}")
+    missing = [k for k in SUMMARY_SCHEMA if k not in summary]
+    if summary.get("engine") in DEM_ENGINES and "grain_diameter_m" not in summary:
+        missing.append("grain_diameter_m")
+    if missing:
+        raise InputError(f"{path}: missing field(s) {', '.join(missing)}")
+    for key, kind in SUMMARY_SCHEMA.items():
+        _check_field(summary[key], kind, path, key)
+    if summary["engine"] in DEM_ENGINES:
+        _number(summary["grain_diameter_m"], path, "grain_diameter_m", positive=True)
+    return summary
+
+
+def _check_field(value, kind, path, key):
+    if kind == "engine":
+        if value not in ENGINES:
+            raise InputError(f"{path}: engine must be one of {', '.join(ENGINES)}, got {value!r}")
+    elif kind == "str":
+        if not isinstance(value, str) or not value:
+            raise InputError(f"{path}: {key} must be a non-empty string, got {value!r}")
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            raise InputError(f"{path}: {key} must be true or false, got {value!r}")
+    elif kind == "count":
+        whole = isinstance(value, int) or (isinstance(value, float) and value.is_integer())
+        if isinstance(value, bool) or not whole or value < 0:
+            raise InputError(f"{path}: {key} must be a whole number >= 0, got {value!r}")
+    elif kind == "measure":  # null allowed: the engine found no value (written NaN)
+        if value is not None:
+            _number(value, path, key)
+    else:
+        _number(value, path, key, positive=(kind == "positive"))
+
+
+def _number(value, path, key, positive=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{path}: {key} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise InputError(f"{path}: {key} must be > 0, got {value!r}")
+    if not positive and key.endswith(("_s", "_m")) and value < 0:
+        raise InputError(f"{path}: {key} must be >= 0, got {value!r}")
+    return float(value)
+
+
+def _read_profiles(path):
+    if not path.is_file():
+        raise InputError(f"{path}: missing (columns {', '.join(PROFILE_COLUMNS)} expected)")
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise InputError(f"{path}: empty (header {', '.join(PROFILE_COLUMNS)} expected)")
+    header = [name.strip() for name in rows[0]]
+    missing = [c for c in PROFILE_COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"{path}: missing column(s) {', '.join(missing)} (header: {', '.join(header)})")
+    index = [header.index(c) for c in PROFILE_COLUMNS]
+    values = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not any(cell.strip() for cell in row):
+            continue
+        try:
+            values.append([float(row[i]) for i in index])
+        except (IndexError, ValueError):
+            raise InputError(f"{path}: line {line}: expected numbers in {', '.join(PROFILE_COLUMNS)}, "
+                             f"got {row}") from None
+    if not values:
+        raise InputError(f"{path}: no profile rows")
+    data = np.array(values)
+    if not np.all(np.isfinite(data)):
+        line = 2 + int(np.nonzero(~np.all(np.isfinite(data), axis=1))[0][0])
+        raise InputError(f"{path}: non-finite value near line {line}")
+    profiles = {}
+    for t in np.unique(data[:, 0]):
+        sel = data[:, 0] == t
+        x, h = data[sel, 1], data[sel, 2]
+        order = np.argsort(x, kind="stable")
+        profiles[float(t)] = (x[order], h[order])
+    return profiles
+
+
+def _sidedness(summary):
+    """(two_sided, assumed): geometry.kind, else ``sides``, else the scene name, else one-sided (assumed)."""
+    geometry = summary.get("geometry")
+    kind = geometry.get("kind") if isinstance(geometry, dict) else summary.get("sides")
+    if kind in ("one-sided", "two-sided", "static"):
+        return kind == "two-sided", False
+    scene = str(summary.get("scene", "")).lower().replace("_", "-")
+    if "two-sided" in scene or "one-sided" in scene:
+        return "two-sided" in scene, False
+    return False, True
+
+
+def is_png(path):
+    with open(path, "rb") as fh:
+        return fh.read(8) == _PNG_MAGIC
+
+
+def _natural_key(name):
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]

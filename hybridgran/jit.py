@@ -1,0 +1,75 @@
+"""The Numba flags of every kernel in the package, in one place, and a guard for Numba's on-disk cache.
+
+``JIT`` for serial kernels, ``PARALLEL`` (the same plus ``parallel=True``) for the per-particle
+``prange`` loops: gather form, each particle sums over its own neighbours and writes only its own
+row, so no atomics are needed. ``STRICT`` (no fast-math) for the law's kernels
+(:mod:`hybridgran.constitutive.kernels`). ``cache=True`` keeps compiled kernels on disk between runs. Run with
+``NUMBA_DISABLE_JIT=1`` for tracebacks; ``$HYBRIDGRAN_THREADS`` sets the thread count. The threading
+layer is GNU OpenMP where Numba finds it (below).
+
+Numba invalidates a cached kernel only when *its own* source file changes, not when a function it
+calls in another module does (the law's Numba form, the constitutive update): a kernel would keep
+running the old callee. :func:`drop_stale_cache` therefore fingerprints every source the kernels
+are built from and empties this package's cache when the fingerprint changes; it runs on import,
+before any kernel is loaded.
+"""
+import hashlib
+import os
+from pathlib import Path
+
+import numba.core.config
+
+# GNU OpenMP before TBB: its threads spin between the ~10 short parallel kernels of a step, where TBB's
+# sleep and must be woken for each; the paper bed came to rest in 35-38 s against 42-62 s with TBB and
+# 60 s with the workqueue (four alternating pairs, 2 cores). NUMBA_THREADING_LAYER(_PRIORITY) still
+# decide when set.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp tbb workqueue")
+    numba.core.config.reload_config()
+
+# LLVM's fast-math flags that let it fuse multiply-adds, use reciprocals and reorder the pair sums
+# (vectorised); not 'nnan'/'ninf': the blow-up checks must still see NaN and inf.
+FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
+JIT = dict(cache=True, fastmath=FASTMATH, nogil=True)
+PARALLEL = dict(JIT, parallel=True)
+STRICT = dict(cache=True, fastmath=False)
+
+_PACKAGE = Path(__file__).resolve().parent
+_KERNEL_DIRS = (_PACKAGE / "sph" / "kernels", _PACKAGE / "constitutive")
+_SOURCES = sorted(path for folder in _KERNEL_DIRS for path in folder.glob("*.py"))
+_STAMP = "kernel_sources.sha256"
+
+
+def drop_stale_cache(cache_dirs=tuple(folder / "__pycache__" for folder in _KERNEL_DIRS)):
+    """Delete the package's Numba cache files when any kernel source changed since they were made.
+
+    The fingerprint is stamped in the first of ``cache_dirs``; every one of them is emptied.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return False  # a relocated cache is the user's to manage
+    digest = hashlib.sha256()
+    for path in _SOURCES:
+        if path.is_file():
+            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    fingerprint = digest.hexdigest()
+    stamp = cache_dirs[0] / _STAMP
+    try:
+        if stamp.read_text().strip() == fingerprint:
+            return False
+    except OSError:
+        pass
+    try:
+        for cache_dir in cache_dirs:
+            cache_dir.mkdir(exist_ok=True)
+            for pattern in ("*.nbi", "*.nbc"):
+                for old in cache_dir.glob(pattern):
+                    old.unlink(missing_ok=True)
+        tmp = stamp.with_name(f".{_STAMP}.{os.getpid()}")
+        tmp.write_text(fingerprint + "\n")
+        os.replace(tmp, stamp)
+    except OSError:
+        return False  # read-only install: Numba then recompiles in memory as needed
+    return True
+
+
+drop_stale_cache()
