@@ -3,6 +3,7 @@
 A schema maps ``section.key`` to a :class:`Field` (type, allowed range, default, unit). Unknown keys,
 missing required keys and values out of range raise :class:`InputError` naming the field.
 """
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,8 @@ class Field:
             return value
         if not isinstance(value, self.kind) or (self.kind is not bool and isinstance(value, bool)):
             raise InputError(f"{where}: '{name}' must be {self.kind.__name__}, got {value!r}")
+        if self.kind is float and not math.isfinite(value):  # NaN fails every range comparison
+            raise InputError(f"{where}: '{name}' = {value!r}; must be a finite number{self._range()}")
         if self.choices is not None and value not in self.choices:
             raise InputError(f"{where}: '{name}' = {value!r}; allowed: {list(self.choices)}")
         if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
@@ -43,6 +46,14 @@ class Field:
         if self.hi is not None and value > self.hi:
             raise InputError(f"{where}: '{name}' = {value!r} out of range; must be <= {self.hi}")
         return value
+
+    def _range(self):
+        parts = []
+        if self.lo is not None:
+            parts.append(f"{'>' if self.lo_open else '>='} {self.lo}")
+        if self.hi is not None:
+            parts.append(f"<= {self.hi}")
+        return f" ({' and '.join(parts)})" if parts else ""
 
 
 def read_toml(path):
