@@ -20,8 +20,8 @@ def test_non_finite_scene_values_are_refused_naming_the_key(key, text):
         load_scene("one-sided", [f"{key}={text}"])
 
 
-def test_the_error_states_the_allowed_range():
-    with pytest.raises(InputError, match=r"must be a finite number \(>= 0.3 and <= 0.74\)"):
+def test_the_error_blames_the_override_and_states_the_allowed_range():
+    with pytest.raises(InputError, match=r"^--set: 'physics.initial_packing' = nan; must be a finite number \(>= 0.3 and <= 0.74\)$"):
         load_scene("one-sided", ["physics.initial_packing=nan"])
 
 

@@ -183,6 +183,7 @@ def load_scene(name_or_path, overrides=None):
         for key, value in overrides.items():
             if key not in SCHEMA:
                 raise InputError(f"--set {key}: unknown key; known keys: {sorted(SCHEMA)}")
+            value = SCHEMA[key].check(key, value, "--set")  # blame the override, not the scene file
             section, name = key.split(".", 1)
             raw.setdefault(section, {})[name] = value
     where = str(path)
