@@ -20,9 +20,8 @@ from pathlib import Path
 import numba.core.config
 
 # GNU OpenMP before TBB: its threads spin between the ~10 short parallel kernels of a step, where TBB's
-# sleep and must be woken for each; the paper bed came to rest in 35-38 s against 42-62 s with TBB and
-# 60 s with the workqueue (four alternating pairs, 2 cores). NUMBA_THREADING_LAYER(_PRIORITY) still
-# decide when set.
+# sleep and must be woken for each (the paper bed's timings are in docs/history.md).
+# NUMBA_THREADING_LAYER(_PRIORITY) still decide when set.
 if "NUMBA_THREADING_LAYER" not in os.environ:
     os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp tbb workqueue")
     numba.core.config.reload_config()

@@ -200,7 +200,7 @@ def markdown(rows, exponents, command, code):
              "One-sided collapse, H0 = 60 mm, L0 = H0/a, SPH (" + ", ".join(sorted({f"{r['dimension']}-D" for r in rows}))
              + "), embedded default law. (L∞ − L0)/L0 and "
              "H∞/L0 with the relative error (SPH/fit − 1) against each fit; * = fit quoted via a secondary "
-             "source, not confirmed (see `hybridgran/experiments.py`). At a = 2 Lube et al.'s fit is in its "
+             "source, not confirmed (see `hybridgran/collapse/experiments.py`). At a = 2 Lube et al.'s fit is in its "
              "transition (1.8–2.8): the error against the other branch, 1.9 a^(2/3), is in brackets.\n",
              "| series | a | spacing (mm) | (L∞−L0)/L0 | Lube | err | Lajeunesse* | err | H∞/L0 | Lube* | err | "
              "Lajeunesse* | err | angle (°) | at rest (t, s) | front moved in last 0.1 s (mm) |",

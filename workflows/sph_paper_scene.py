@@ -1,4 +1,4 @@
-"""Issue targets of the SPH collapse on the paper's own bed: the built-in one-sided scene (80 x 59 mm,
+"""Targets of the SPH collapse on the paper's own bed: the built-in one-sided scene (80 x 59 mm,
 5 mm deep, 65 x 48 x 3 = 9,360 particles, quasi-3-D) run as a user runs it, and its numbers set
 against the targets: wall time to rest on 2 cores (<= 60 s), particle-steps per second, the angle
 of repose against the paper's 25 deg, the runout against Lube et al. 2005 (hybridgran.collapse.experiments),
@@ -10,7 +10,7 @@ targets.json, targets.md and energy.png (the kinetic over the released potential
 time, with the at-rest threshold).
 
     python workflows/sph_paper_scene.py --out docs/paper_scene --set output.vtu=false   # ~3 min, 2 cores
-    python workflows/sph_paper_scene.py --out /tmp/p --set sph.t_end_s=0.05   # a short check
+    python workflows/sph_paper_scene.py --out paper_check --set sph.t_end_s=0.05   # a short check
 """
 import argparse
 import sys

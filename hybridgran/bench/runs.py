@@ -6,8 +6,8 @@ solver in-process) is deliberate: the numbers measured are the ones a user gets 
 front door; a hang or a hard crash of one case cannot take the benchmark down (each case has a
 timeout); and the Numba thread count of a case is set by its environment.
 
-Errors of a run against a reference (same scene, other resolution or engine; DIGEST, "Shared
-definitions"):
+Errors of a run against a reference (same scene, other resolution or engine; the deposit
+measures of :mod:`hybridgran.collapse.deposit`):
 
 * ``err_runout_rel = |R - R_ref| / R_ref`` (runout, m),
 * ``err_height_rel = |H_f - H_f,ref| / H_f,ref`` (final height, m),

@@ -8,7 +8,7 @@ def add_cli(sub):
                                    "unload; Kotake stress and integrated strains in the measurement cell; "
                                    "A1..A6 solved per state and fitted (stress in Pa, strain dimensionless).")
     p.add_argument("--preset", default="quick", choices=["quick", "paper"],
-                   help="quick: CI-sized (~3 min on 2 cores); paper: the paper's protocol (Vs = 1 mm/s)")
+                   help="quick: CI-sized (~2 min on 2 cores); paper: the paper's protocol (Vs = 1 mm/s)")
     p.add_argument("--packing", default="settled,remove5,remove7",
                    help="comma list of initial packings: settled, remove5, remove7")
     p.add_argument("--materials", type=Path, help="materials TOML (default: packaged glass beads)")

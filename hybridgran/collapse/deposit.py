@@ -1,5 +1,5 @@
 """Deposit measures shared by every collapse engine (SPH, LAMMPS, LIGGGHTS), so they report the same
-numbers by the same definitions (DIGEST, "Shared definitions").
+numbers by the same definitions: runout, final height and angle of repose of a deposit.
 
 x is measured from the wall that stays (one-sided) or from the centre line (two-sided); heights are
 above the floor. All lengths in m.

@@ -1,6 +1,6 @@
 """Published granular column-collapse results the collapse runs are compared against.
 
-Geometry and symbols (DIGEST, "Shared definitions"): a column of height H0 and length L0 along the
+Geometry and symbols (as :mod:`hybridgran.collapse.deposit` measures them): a column of height H0 and length L0 along the
 channel is released onto a horizontal floor; a = H0/L0. One-sided collapse (a gate lifted at one
 end, the column backed by a fixed wall): L0 is the column width and L∞ the final runout measured
 from the fixed wall. Two-sided collapse: by symmetry the centre line plays the part of the back
@@ -59,7 +59,7 @@ What that confirms and what it does not
   So only exponents are recorded, not curves. The widths, W = 10 d (narrow slot) and W = 200 d
   (wide), are [C]'s, in grain diameters only (the grain sizes were not found): unconfirmed.
 
-The source paper (Yuu, Umekage, Koga & Mitsui; DIGEST Part 3, Fig. 4) reports an angle of repose of
+The source paper (Yuu, Umekage, Koga & Mitsui, Fig. 4) reports an angle of repose of
 25° in both its computed and measured one-sided collapse of 200 µm glass beads in a 5 mm channel.
 """
 from dataclasses import dataclass
@@ -70,7 +70,7 @@ import numpy as np
 PAPER_ANGLE_OF_REPOSE_DEG = 25.0
 PAPER_ANGLE_SOURCE = ("Yuu, Umekage, Koga & Mitsui (source paper), Fig. 4: one-sided collapse of "
                       "200 um glass beads, computed and measured angle of repose 25 deg")
-PAPER_CHANNEL_WIDTH_M = 0.005  # DIGEST Part 2, Table 1: the container is 5 mm deep
+PAPER_CHANNEL_WIDTH_M = 0.005  # the paper's Table 1: the container is 5 mm deep
 
 
 @dataclass(frozen=True)

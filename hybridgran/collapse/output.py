@@ -1,6 +1,6 @@
 """Outputs of a collapse run, engine-neutral: the SPH solver and the DEM cross-check both hand it
 particle positions (and whatever per-particle fields they have) at each output time, and it writes
-the same files by the same definitions (:mod:`hybridgran.collapse.deposit`, DIGEST "Shared definitions"):
+the same files by the same definitions (:mod:`hybridgran.collapse.deposit`):
 
 * ``profiles.csv``  time_s, x_m, height_m: the free-surface profile h(x) at each output time, x
   from the wall that stays (one-sided) or from the centre line (two-sided: both halves folded onto
@@ -128,8 +128,8 @@ class CollapseRecorder:
         name = f"frames/frame_{self.n_frames:05d}.vtu"
         mesh = meshio.Mesh(points, [("vertex", np.arange(len(points)).reshape(-1, 1))], point_data=fields)
         with atomic_path(self.out_dir / name) as tmp:
-            # raw binary: meshio's default zlib took 56 ms a frame of 9,360 particles (7 ms without),
-            # ~11 s over the paper bed's 207 frames, for files 24 % smaller
+            # raw binary: zlib costs about eight times the write for files a quarter smaller
+            # (measured in docs/history.md)
             meshio.write(tmp, mesh, file_format="vtu", compression=None)
         self.pvd.append((time_s, name))
         self._write_pvd()

@@ -1,6 +1,6 @@
 """Comparison report of collapse runs (SPH, LAMMPS, LIGGGHTS): ``hybridgran report DIR ... --out OUT``.
 
-Each run directory holds what every collapse engine writes (DIGEST, "Shared definitions"):
+Each run directory holds what every collapse engine writes (:mod:`hybridgran.io.runfolder`):
 ``summary.json`` (engine, scene, counts, times, initial column, deposit measures, provenance),
 ``profiles.csv`` (time_s, x_m, height_m: the free-surface profile at each output time) and PNG
 packing-fraction maps (file names containing "packing"). The report puts the runs side by side:
