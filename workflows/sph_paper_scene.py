@@ -35,7 +35,7 @@ def energy_ratio(energy):
 
 
 def targets(summary, energy):
-    """The issue's target table: (quantity, measured, target, met) rows."""
+    """The target table: (quantity, measured, target, met) rows."""
     ratio = energy_ratio(energy)
     below = np.nonzero((energy["time_s"] > 0.02) & (ratio < AT_REST_ENERGY_RATIO))[0]
     a = summary["aspect_ratio"]
