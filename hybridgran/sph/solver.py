@@ -656,6 +656,16 @@ class Run:
             out["point_data"]["asleep"] = asleep_mask(p.quiet[order], self.stepper.sleep[1]).astype(np.float64)
         return out
 
+    def final_particles(self):
+        """The granular particles now, in the original particle order: time_s, positions (N, dim) m,
+        velocities (N, dim) m/s, packing_fraction (N,) and mass (N,) kg (2-D: over the channel depth)."""
+        p = self.p
+        nf = p.nf
+        order = np.argsort(p.ids)
+        return {"time_s": self.t, "positions": p.pos[:nf][order], "velocities": p.vel[:nf][order],
+                "packing_fraction": p.rho[:nf][order] / self.setup.materials.density_kgm3,
+                "mass": p.mass[:nf][order] * self.setup.mass_depth}
+
     def output(self):
         a = self.frame_arrays()
         self.recorder.add_frame(self.t, a["positions"], 0.5 * self.setup.spacing, velocity=a["velocity"],
@@ -757,8 +767,9 @@ def _resumable(nested):
     return out
 
 
-def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False, progress=None):
+def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False, progress=None, final_state=None):
     """Run a collapse scene; write outputs to ``out_dir`` (if given); return the summary dict.
+    ``final_state``: a dict that receives :meth:`Run.final_particles` at the end (the Python API's particles).
 
     On a blow-up the frames written so far stay, summary.json records the diagnosis, and the
     InstabilityError is raised again."""
@@ -789,4 +800,6 @@ def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False,
     run.wall_time = time.perf_counter() - start
     summary = run.finish()
     run.summary_data = summary
+    if final_state is not None:
+        final_state.update(run.final_particles())
     return summary
