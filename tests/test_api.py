@@ -121,3 +121,39 @@ def test_import_is_light():
             "print(heavy)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_crosscheck_and_calibrate_pass_their_arguments_and_read_the_folder(runs, tmp_path, monkeypatch):
+    """The engines' runs are tested in test_crosscheck.py and test_calibrate.py; this checks the wiring."""
+    import shutil
+
+    import hybridgran.dem.collapse
+    import hybridgran.dem.shearcell
+    from hybridgran.constitutive.lawfile import default_law_path
+    from hybridgran.io.files import write_csv, write_json
+
+    cli = runs[0]
+    calls = []
+
+    def fake_crosscheck(engine, scene, preset, overrides, out_dir, materials=None, nprocs=1):
+        calls.append((engine, scene, preset, overrides, nprocs))
+        shutil.copytree(cli, out_dir)
+
+    def fake_calibrate(preset, packings, out_dir, materials=None, seed=0, jobs=1, nprocs=1, progress=False):
+        calls.append((preset, packings, seed, jobs, nprocs))
+        out_dir.mkdir()
+        shutil.copy(default_law_path(), out_dir / "law.json")
+        write_csv(out_dir / "states.csv", {"time_s": [0.0, 1.0], "stage": ["compression", "shear"]})
+        summary = {"law": str(out_dir / "law.json")}
+        write_json(out_dir / "summary.json", summary)
+        return summary
+
+    monkeypatch.setattr(hybridgran.dem.collapse, "run_crosscheck", fake_crosscheck)
+    monkeypatch.setattr(hybridgran.dem.shearcell, "calibrate", fake_calibrate)
+    dem = hg.crosscheck("liggghts", "two-sided", "full", {"dem.t_end_s": 0.5}, tmp_path / "dem", ranks=2)
+    assert calls[-1] == ("liggghts", "two-sided", "full", {"dem.t_end_s": 0.5}, 2)
+    assert dem.path == tmp_path / "dem" and dem.particles is None and dem.summary["n_particles"] == 192
+    cal = hg.calibrate("paper", "settled,remove7", tmp_path / "cal", seed=7, jobs=1, ranks=2)
+    assert calls[-1] == ("paper", ("settled", "remove7"), 7, 1, 2)
+    assert isinstance(cal.law, hg.Law) and list(cal.states["stage"]) == ["compression", "shear"]
+    np.testing.assert_array_equal(cal.states["time_s"], [0.0, 1.0])
