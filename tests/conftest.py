@@ -7,11 +7,10 @@ reason outside CI and FAILS when the environment variable ``CI`` is set, so CI n
 silently skipping the engine tests.
 """
 import os
-import shutil
 
 import pytest
 
-from hybridgran.engines.lammps import lammps_available
+from hybridgran import engines
 
 
 def _need(engine, available, install):
@@ -24,11 +23,11 @@ def _need(engine, available, install):
 
 
 def need_lammps():
-    _need("LAMMPS", lammps_available(), "pip install 'lammps[mpi]'")
+    _need("LAMMPS", engines.get("lammps").available(), "pip install 'lammps[mpi]'")
 
 
 def need_liggghts():
-    _need("LIGGGHTS", shutil.which("liggghts") is not None, "no 'liggghts' executable on PATH")
+    _need("LIGGGHTS", engines.get("liggghts").available(), "no 'liggghts' executable ($HYBRIDGRAN_LIGGGHTS, PATH)")
 
 
 @pytest.fixture

@@ -376,8 +376,8 @@ def test_resume_reuses_a_finished_shear_cell_case(tmp_path, monkeypatch):
     import shutil
 
     import hybridgran.bench.suite as bench
-    import hybridgran.engines.lammps as engine
     import hybridgran.dem.shearcell as shearcell
+    from hybridgran import engines
     from hybridgran.constitutive.lawfile import default_law_path
 
     calls = []
@@ -391,7 +391,7 @@ def test_resume_reuses_a_finished_shear_cell_case(tmp_path, monkeypatch):
         return summary
 
     monkeypatch.setattr(shearcell, "calibrate", fake_calibrate)
-    monkeypatch.setattr(engine, "lammps_available", lambda: True)
+    monkeypatch.setattr(engines.get("lammps"), "available", lambda: True)
     grid = ({"velocity_mps": 0.01}, {"velocity_mps": 0.01, "natoms": 3000})
     suite = SUITES["smoke"].__class__("t", "test", shear_grid=grid)
     for resume, expected_calls in ((False, 2), (True, 2), (False, 4)):

@@ -13,10 +13,10 @@ import pytest
 
 from hybridgran.io.runfolder import SUMMARY_SCHEMA
 
+from hybridgran import engines
 from hybridgran.cli import crosscheck as crosscheck_cli
 from hybridgran.dem import collapse as crosscheck
-from hybridgran.engines import liggghts
-from hybridgran.engines.lammps import DECK_DIR
+from hybridgran.engines.liggghts import prime_seeds
 from hybridgran.errors import EngineError, InputError
 from hybridgran.io.files import read_csv, read_json
 from hybridgran.config.materials import load_materials
@@ -72,11 +72,12 @@ def test_unknown_preset_and_unknown_key(tmp_path):
 
 
 def test_missing_liggghts_is_a_clear_error(tmp_path, monkeypatch):
-    monkeypatch.setattr(liggghts, "liggghts_executable", lambda: None)
+    liggghts = engines.get("liggghts")
+    monkeypatch.setattr(liggghts, "executable", lambda: None)
     with pytest.raises(EngineError, match="LIGGGHTS executable 'liggghts' not found.*apt-get install liggghts"):
         crosscheck.run_crosscheck("liggghts", "one-sided", "quick", SMALL, out_dir=tmp_path)
     with pytest.raises(EngineError, match="not found"):
-        liggghts.run_deck(DECK_DIR / "collapse.liggghts.in", {}, tmp_path)
+        liggghts.run(engines.deck_path(liggghts.deck_name), {}, tmp_path)
 
 
 def _parser():
@@ -106,12 +107,12 @@ def test_cli_reports_a_bad_scene_as_one_line(tmp_path, capsys):
         args.func(args)
 
 
-@pytest.mark.parametrize("engine", crosscheck.ENGINES)
+@pytest.mark.parametrize("engine", engines.ENGINES)
 def test_every_deck_variable_is_declared_in_the_deck(engine):
     """Python passes only variables the deck declares with a default (so the deck runs on its own)."""
     scene = crosscheck.resolve_scene("two-sided", "quick")
     variables = crosscheck.deck_variables(scene, load_materials(), engine)
-    text = (DECK_DIR / crosscheck.DECKS[engine]).read_text()
+    text = engines.deck_path(engines.get(engine).deck_name).read_text()
     declared = set(re.findall(r"^variable\s+(\w+)\s+index\s", text, flags=re.M))
     assert set(variables) <= declared, set(variables) - declared
     assert variables["remove_left"] == 1 and variables["remove_right"] == 1
@@ -158,10 +159,10 @@ def test_presets_scale_the_scene_and_set_the_grain_size():
 
 
 def test_prime_seeds_are_distinct_primes_above_10000():
-    seeds = liggghts.prime_seeds(4242, 7)
+    seeds = prime_seeds(4242, 7)
     assert len(set(seeds)) == 7 and min(seeds) > 10000
     assert all(all(p % k for k in range(2, int(p ** 0.5) + 1)) for p in seeds)
-    assert liggghts.prime_seeds(4242, 7) == seeds and liggghts.prime_seeds(4243, 7) != seeds
+    assert prime_seeds(4242, 7) == seeds and prime_seeds(4243, 7) != seeds
 
 
 def test_packing_grid_of_a_cubic_lattice_is_pi_over_6():
@@ -185,7 +186,7 @@ def test_engine_runner_stops_the_engine_when_progress_raises(tmp_path):
     import sys
     import time
 
-    from hybridgran.engines.lammps import run_logged
+    from hybridgran.engines.base import run_logged
 
     log = tmp_path / "log.fake"
     log.write_text("Step Time\n  100 0.001\n")   # a thermo line: progress is called with step 100

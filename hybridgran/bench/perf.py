@@ -521,12 +521,13 @@ def dem_overhead(scene, settings, work_dir, preset="quick", timeout_s=600, repea
     processes, ``lmp`` included); and the cross-check process's own CPU time (the Python side's whole
     work, wherever it ran) over the bare run's CPU time. ``settings`` decides the outputs: the
     scene's defaults (VTU and figures on) are what ``hybridgran run`` writes."""
-    from hybridgran.engines.lammps import _venv_bin, lammps_available
+    from hybridgran import engines
 
-    if not lammps_available():
+    lammps = engines.get("lammps")
+    if not lammps.available():
         return {"status": "skipped", "reason": "LAMMPS Python module / lmp launcher not installed"}
     work_dir = Path(work_dir)
-    subprocess.run([_venv_bin("lmp"), "-h"], capture_output=True, timeout=60)  # shared libraries into the page cache
+    subprocess.run([lammps.executable(), "-h"], capture_output=True, timeout=60)  # shared libraries into the page cache
     runs = []
     for r in range(repeats):
         ours = _crosscheck_run(scene, settings, preset, work_dir / f"ours{r}", timeout_s)
@@ -580,16 +581,14 @@ def _crosscheck_run(scene, settings, preset, out_dir, timeout_s):
 
 
 def _bare_lmp_run(scene, settings, preset, out_dir, timeout_s):
-    from hybridgran.dem.collapse import deck_variables, resolve_scene
-    from hybridgran.engines.lammps import _venv_bin, deck_path
+    from hybridgran import engines
     from hybridgran.config.materials import load_materials
+    from hybridgran.dem.collapse import deck_variables, resolve_scene
 
     sc = resolve_scene(scene, preset, settings)
-    variables = deck_variables(sc, load_materials(), "lammps")
+    lammps = engines.get("lammps")
+    cmd = lammps.command(engines.deck_path(lammps.deck_name), deck_variables(sc, load_materials(), "lammps"))
     out_dir.mkdir(parents=True, exist_ok=True)
-    cmd = [_venv_bin("lmp"), "-in", str(deck_path("collapse.in")), "-log", "log.lammps", "-screen", "none"]
-    for key, value in variables.items():
-        cmd += ["-var", key, str(value)]
     cpu0 = _children_cpu_s()
     start = time.perf_counter()
     proc = subprocess.run(cmd, cwd=out_dir, env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True,
@@ -603,8 +602,10 @@ def _bare_lmp_run(scene, settings, preset, out_dir, timeout_s):
 
 def _status_steps(path):
     """The collapse's step count from the deck's status line (the bare run's check that it ran the same)."""
+    from hybridgran.engines import read_status
+    from hybridgran.errors import EngineError
+
     try:
-        words = Path(path).read_text().split()
-        return int(float(words[words.index("step") + 1]))
-    except (OSError, ValueError, IndexError):
+        return int(read_status(path)["step"])
+    except (EngineError, KeyError, ValueError):
         return None

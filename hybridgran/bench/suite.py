@@ -178,9 +178,9 @@ def versions():
         except importlib.metadata.PackageNotFoundError:
             out[name] = None
     try:
-        from hybridgran.engines.liggghts import liggghts_version
+        from hybridgran import engines
 
-        out["liggghts"] = liggghts_version()
+        out["liggghts"] = engines.get("liggghts").version()
     except Exception:  # noqa: BLE001 - a version string is optional provenance
         out["liggghts"] = None
     try:
@@ -347,13 +347,13 @@ def _scene_mismatch(run, ref):
 # ---- DEM convergence -------------------------------------------------------------------------------------
 def dem_convergence(ctx):
     """LAMMPS collapse at each (grain diameter, dt factor); errors vs the finest grains at the default factor."""
+    from hybridgran import engines
     from hybridgran.bench.runs import run_collapse_case
-    from hybridgran.engines.lammps import lammps_available
 
     s = ctx.suite
     if not s.dem_grid:
         return _skipped("not in this suite")
-    if not lammps_available():
+    if not engines.get("lammps").available():
         return _skipped("LAMMPS (lmp launcher) not installed")
     results = {}
     for d, dt in s.dem_grid:
@@ -398,13 +398,13 @@ def shear_convergence(ctx):
     the fitted A's and of the steady tau/P against the most accurate run of the same study: for the Vs
     study (the paper preset's grain count) the slowest Vs, for the particle-count study (the fastest
     Vs of the grid) the most grains. Also the Python overhead of each calibration over its LAMMPS time."""
-    from hybridgran.engines.lammps import lammps_available
+    from hybridgran import engines
     from hybridgran.dem.shearcell import PRESETS, calibrate
 
     s = ctx.suite
     if not s.shear_grid:
         return _skipped("not in this suite")
-    if not lammps_available():
+    if not engines.get("lammps").available():
         return _skipped("LAMMPS (lmp launcher) not installed")
     runs, reused = {}, set()
     for overrides in s.shear_grid:

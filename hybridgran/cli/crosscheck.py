@@ -5,6 +5,7 @@ import sys
 import time
 from pathlib import Path
 
+from hybridgran import engines
 from hybridgran.dem import collapse
 
 
@@ -39,7 +40,7 @@ def add_cli(subparsers):
         epilog="presets: quick = the scene at half size with 1.5 mm grains (CI-sized); full = "
                f"{collapse.FULL_GRAIN_DIAMETER_M * 1e3:g} mm grains (converged). --set keys: section.key=value "
                "of the scene schema, e.g. dem.grain_diameter_m=1.5e-3 column.height_m=0.03.")
-    p.add_argument("--engine", required=True, choices=collapse.ENGINES)
+    p.add_argument("--engine", required=True, choices=engines.ENGINES)
     p.add_argument("--scene", default="one-sided", help="one-sided | two-sided | a scene TOML")
     p.add_argument("--preset", default="quick", choices=sorted(collapse.PRESETS))
     p.add_argument("--set", action="extend", nargs="+", metavar="KEY=VALUE",

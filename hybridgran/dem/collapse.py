@@ -13,7 +13,7 @@ runout keeps growing, since 2 % of H0 is less than one grain until H0/d > 50 (an
 The contact-model mapping between the engines is documented in :mod:`hybridgran.engines.liggghts`.
 
 Depth. ``[dem] depth_treatment = "walls"`` (default): frictional front and back walls ``depth_m``
-apart (the paper's 5 mm channel; the side walls are part of the physics, DIGEST); ``"periodic"``: a
+apart (the paper's 5 mm channel; the side walls are part of the physics); ``"periodic"``: a
 periodic depth without walls. The floor is a flat wall with the wall friction and rolling resistance.
 
 Presets (scene overrides applied under the user's ``--set``):
@@ -30,19 +30,15 @@ placement, settling with every wall in place, levelling at the column height, se
 of the scene's walls at t = 0, collapse until at rest (kinetic energy below 1e-4 of the potential
 energy released) or ``[dem] t_end_s``. Output times are t = step * dt after the removal.
 """
-import argparse
 import functools
-import json
 import math
 import platform
 import re
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from hybridgran import __version__
+from hybridgran import __version__, engines
 from hybridgran.collapse import geometry
 from hybridgran.collapse.geometry import CollapseGeometry
 from hybridgran.collapse.output import PACKING_COLORMAP, PACKING_RANGE, CollapseRecorder
@@ -53,8 +49,6 @@ from hybridgran.io.files import atomic_path
 from hybridgran.config.materials import Materials, load_materials
 from hybridgran.config.scene import Scene, load_scene
 
-ENGINES = ("lammps", "liggghts")
-DECKS = {"lammps": "collapse.in", "liggghts": "collapse.liggghts.in"}
 QUICK_GRAIN_DIAMETER_M = 1.5e-3
 QUICK_SCALE = 0.5                   # quick: the scene's column and floor at half size, same depth
 FULL_GRAIN_DIAMETER_M = 1.0e-3      # see workflows/dem_grain_convergence.py
@@ -175,24 +169,6 @@ def deck_variables(scene, materials, engine):
     return {k: (repr(float(v)) if isinstance(v, float) else v) for k, v in out.items()}
 
 
-def _engine(engine):
-    if engine not in ENGINES:
-        raise InputError(f"engine {engine!r}: unknown; engines: {', '.join(ENGINES)}")
-    if engine == "lammps":
-        from hybridgran.engines import lammps as module
-
-        if not module.lammps_available():
-            raise EngineError("LAMMPS not found: pip install 'lammps[mpi]' (the 'lmp' launcher)")
-        return module, module.deck_path(DECKS[engine]), "log.lammps", module.lammps_version()
-    from hybridgran.engines import lammps as lammps_module
-    from hybridgran.engines import liggghts as module
-
-    if not module.liggghts_available():
-        raise EngineError("LIGGGHTS executable 'liggghts' not found (looked at $HYBRIDGRAN_LIGGGHTS, PATH "
-                          "and /usr/bin/liggghts): install it with 'apt-get install liggghts'")
-    return module, lammps_module.deck_path(DECKS[engine]), "log.liggghts", module.liggghts_version()
-
-
 # ---- the run ------------------------------------------------------------------------------------
 def run_crosscheck(engine, scene="one-sided", preset="quick", overrides=None, out_dir="crosscheck",
                    materials=None, nprocs=1, progress=None):
@@ -206,13 +182,13 @@ def run_crosscheck(engine, scene="one-sided", preset="quick", overrides=None, ou
     progress: ``progress(stage, t_s)`` while the engine runs (stage 'settling' or 'collapse', t_s the
     simulated time of the stage).
     """
-    if engine not in ENGINES:
-        raise InputError(f"engine {engine!r}: unknown; engines: {', '.join(ENGINES)}")
+    dem_engine = engines.get(engine)
     scene = resolve_scene(scene, preset, overrides)
     if not isinstance(materials, Materials):
         materials = load_materials(materials)
     check_buildable(scene, materials)
-    module, deck, log_name, version = _engine(engine)
+    dem_engine.require()
+    deck = engines.deck_path(dem_engine.deck_name)
     out_dir = Path(out_dir)
     run_dir = out_dir / "dem"
     for old in [*run_dir.glob("dump.*.txt"), out_dir / "summary.json"]:
@@ -227,38 +203,9 @@ def run_crosscheck(engine, scene="one-sided", preset="quick", overrides=None, ou
             stage = "collapse" if (run_dir / "dump.settled.txt").is_file() else "settling"
             progress(stage, step * dt)
 
-    wall_time = module.run_deck(deck, variables, run_dir, nprocs=int(nprocs), progress=engine_progress,
-                                log_name=log_name)
-    return outputs.finish(wall_time=wall_time, version=version, preset=preset, nprocs=nprocs, deck=deck,
-                          deck_parameters=deck_parameters(run_dir / log_name))
-
-
-def _status(path):
-    """'key value key value ...' status line written by the deck -> dict of floats."""
-    try:
-        words = Path(path).read_text().split()
-    except OSError:
-        raise EngineError(f"{path}: the deck did not write its status line; see the log beside it") from None
-    return {words[i]: float(words[i + 1]) for i in range(0, len(words) - 1, 2)}
-
-
-def deck_parameters(log):
-    """The derived contact parameters the deck prints on its 'HYBRIDGRAN' line (kR, rest_liggghts, ...)."""
-    try:
-        text = Path(log).read_text(errors="replace")
-    except OSError:
-        return {}
-    for line in text.splitlines():
-        if line.startswith("HYBRIDGRAN "):
-            words = line.split()[1:]
-            out = {}
-            for key, value in zip(words[::2], words[1::2]):
-                try:
-                    out[key] = float(value)
-                except ValueError:
-                    out[key] = value
-            return out
-    return {}
+    wall_time = dem_engine.run(deck, variables, run_dir, ranks=int(nprocs), progress=engine_progress)
+    return outputs.finish(wall_time=wall_time, version=dem_engine.version(), preset=preset, nprocs=nprocs,
+                          deck=deck, deck_parameters=engines.deck_parameters(run_dir / dem_engine.log_name))
 
 
 def _frame_step(path):
@@ -395,7 +342,8 @@ class CollapseOutputs:
     def finish(self, *, wall_time, version, preset, nprocs, deck, deck_parameters):
         """After the engine: the remaining dumps, the final state, packing_grid.*, figures, summary.json."""
         self.poll(finished=True)
-        settle, collapse = _status(self.run_dir / "settle.txt"), _status(self.run_dir / "collapse.txt")
+        settle = engines.read_status(self.run_dir / "settle.txt")
+        collapse = engines.read_status(self.run_dir / "collapse.txt")
         final_step, final = _columns(self.run_dir / "dump.final.txt")
         if self.last is None or final_step * self.dt > self.last[0] + 0.5 * self.dt:
             self._add(final_step * self.dt, final)

@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.io.console import progress_wanted
+from hybridgran import engines
 from hybridgran.errors import InputError
+from hybridgran.io.console import progress_wanted
 from hybridgran.io.files import read_csv, write_csv, write_json
 
 PACKINGS = {"settled": 0.0, "remove5": 0.05, "remove7": 0.07}
@@ -59,16 +60,6 @@ def inertial_number(velocity_mps, gap_m, diameter_m, pressure_Pa, density_kgm3):
     return (velocity_mps / gap_m) * diameter_m / math.sqrt(pressure_Pa / density_kgm3)
 
 
-def read_geometry(path):
-    """The deck's geometry.txt: 'key value' lines (dt, Lx, Ly, zb, zt, gap, stage start steps)."""
-    out = {}
-    for line in Path(path).read_text().split("\n"):
-        parts = line.split()
-        if len(parts) == 2:
-            out[parts[0]] = float(parts[1])
-    return out
-
-
 def _material_vars(materials):
     return {"d": materials.diameter_m, "rho": materials.density_kgm3, "E": materials.youngs_modulus_Pa,
             "nu": materials.poisson_ratio, "rest": materials.restitution, "mu": materials.friction,
@@ -76,21 +67,19 @@ def _material_vars(materials):
 
 
 def settle_bed(preset, materials, seed, out_dir, nprocs=1, progress=None):
-    from hybridgran.engines.lammps import DECK_DIR, deck_path
-
     variables = dict(_material_vars(materials), spread=materials.size_spread, nx=preset.nx, ny=preset.ny,
-                     natoms=preset.natoms, seed=seed, dtfac=preset.dt_factor, inputs=DECK_DIR, outdir=".")
-    return _run_once(deck_path("shear_settle.in"), variables, out_dir, out_dir / "settled.data", nprocs, progress)
+                     natoms=preset.natoms, seed=seed, dtfac=preset.dt_factor, inputs=engines.DECK_DIR, outdir=".")
+    deck = engines.deck_path("shear_settle.in")
+    return _run_once(deck, variables, out_dir, out_dir / "settled.data", nprocs, progress)
 
 
 def shear_packing(preset, materials, seed, removal, settled_data, out_dir, nprocs=1, progress=None):
-    from hybridgran.engines.lammps import DECK_DIR, deck_path
-
     variables = dict(_material_vars(materials), seed=seed, remove=removal, sigmaN=preset.sigma_n_Pa,
                      Vs=preset.velocity_mps, gamma=preset.gamma, ungamma=preset.gamma, tcomp=preset.tcomp_s,
                      dtfac=preset.dt_factor, nstates=preset.nstates, ncomp=max(10, preset.nstates // 3),
-                     inputs=DECK_DIR, datafile=Path(settled_data).resolve(), outdir=".")
-    return _run_once(deck_path("shear_cell.in"), variables, out_dir, out_dir / "geometry.txt", nprocs, progress)
+                     inputs=engines.DECK_DIR, datafile=Path(settled_data).resolve(), outdir=".")
+    deck = engines.deck_path("shear_cell.in")
+    return _run_once(deck, variables, out_dir, out_dir / "geometry.txt", nprocs, progress)
 
 
 def _run_once(deck, variables, out_dir, product, nprocs, progress):
@@ -99,17 +88,16 @@ def _run_once(deck, variables, out_dir, product, nprocs, progress):
     A run is finished when its product exists and run.json records the same deck and variables;
     the shear deck's product (geometry.txt) must also carry its final 'end' line.
     """
-    from hybridgran.engines.lammps import run_deck
     from hybridgran.io.files import read_json
 
     out_dir.mkdir(parents=True, exist_ok=True)
     record = {"deck": str(deck), "deck_text": Path(deck).read_text(), "variables": {k: str(v) for k, v in variables.items()}}
     done = out_dir / "run.json"
     if product.exists() and done.exists() and read_json(done).get("inputs") == record:
-        if product.suffix != ".txt" or "end" in read_geometry(product):
+        if product.suffix != ".txt" or "end" in engines.read_status(product):
             return read_json(done)["wall_time_s"]
     done.unlink(missing_ok=True)
-    wall = run_deck(deck, variables, out_dir, nprocs=nprocs, progress=progress)
+    wall = engines.get("lammps").run(deck, variables, out_dir, ranks=nprocs, progress=progress)
     write_json(done, {"inputs": record, "wall_time_s": wall})
     return wall
 
@@ -130,7 +118,7 @@ def states_of_packing(name, run_dir, preset, materials):
     from hybridgran.constitutive.fit import solve_states
     from hybridgran.dem.postprocess import postprocess_dumps
 
-    geometry = read_geometry(run_dir / "geometry.txt")
+    geometry = engines.read_status(run_dir / "geometry.txt")  # dt, Lx, Ly, zb, zt, gap, stage start steps
     cell = measurement_cell(geometry, preset, materials)
     postprocess_dumps(run_dir / "atoms.dump", run_dir / "contacts.dump", cell, run_dir / "post",
                       dt=geometry["dt"], progress=False)
@@ -187,13 +175,13 @@ def calibrate(preset="quick", packings=tuple(PACKINGS), out_dir="calibration", m
     Writes out_dir/states.csv, law.json, summary.json and figures; returns the summary dict.
     """
     from hybridgran import __version__
-    from hybridgran.engines.lammps import lammps_version
     from hybridgran.constitutive.lawfile import Law
     from hybridgran.constitutive.fit import ILL_CONDITIONED, fit_law
     from hybridgran.config.materials import load_materials
 
     if preset not in PRESETS:
         raise InputError(f"--preset {preset!r}: allowed {sorted(PRESETS)}")
+    lammps = engines.get("lammps")
     cfg = replace(PRESETS[preset], **(overrides or {}))
     unknown = [p for p in packings if p not in PACKINGS]
     if unknown or not packings:
@@ -236,7 +224,7 @@ def calibrate(preset="quick", packings=tuple(PACKINGS), out_dir="calibration", m
     # A1, A2 from the oedometric compression path; at constant sigmaN the shear path's normal stresses
     # are set by the load, not by eqs 1-3, so they only inform A3 (they are down-weighted, not dropped)
     normal_weight = weight * np.where(states["stage"] == "compression", 1.0, SHEAR_PATH_NORMAL_WEIGHT)
-    provenance = {"hybridgran_version": __version__, "lammps_version": lammps_version(), "preset": asdict(cfg),
+    provenance = {"hybridgran_version": __version__, "lammps_version": lammps.version(), "preset": asdict(cfg),
                   "packings": list(packings), "seed": seed, "materials": materials.as_dict(),
                   "stress_reference": "sigma - sigma0, sigma0 = cell stress of the settled state (state 0)",
                   "strain_reference": "integrated from the settled state (state 0)",
@@ -255,7 +243,7 @@ def calibrate(preset="quick", packings=tuple(PACKINGS), out_dir="calibration", m
         "n_particles": {k: v["n_particles"] for k, v in per_packing.items()},
         "wall_time_s": time.perf_counter() - start, "lammps_time_s": lammps_time,
         "fit_residuals": law_data["fit_residuals"], "law": str(out_dir / "law.json"),
-        "materials": materials.as_dict(), "lammps_version": lammps_version(),
+        "materials": materials.as_dict(), "lammps_version": lammps.version(),
     }
     from hybridgran.io.figures import plot_calibration
 

@@ -37,50 +37,55 @@ import os
 import shutil
 import subprocess
 import tempfile
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
-from hybridgran.engines.lammps import deck_error, run_logged
+from hybridgran.engines.base import Engine
 from hybridgran.errors import EngineError
 
 LIGGGHTS_ENV = "HYBRIDGRAN_LIGGGHTS"          # path of another liggghts executable
 OPENMPI_MPIRUN = "/usr/bin/mpirun"            # Debian's OpenMPI launcher, which liggghts is built with
 
 
-def liggghts_executable():
-    """Path of the ``liggghts`` executable ($HYBRIDGRAN_LIGGGHTS, then PATH, then /usr/bin), or None."""
-    candidates = [os.environ.get(LIGGGHTS_ENV), shutil.which("liggghts"), "/usr/bin/liggghts"]
-    for path in candidates:
-        if path and Path(path).is_file() and os.access(path, os.X_OK):
-            return str(path)
-    return None
+class Liggghts(Engine):
+    name, label, deck_name, log_name = "liggghts", "LIGGGHTS", "collapse.liggghts.in", "log.liggghts"
+    missing = ("LIGGGHTS executable 'liggghts' not found (looked at $HYBRIDGRAN_LIGGGHTS, PATH and "
+               "/usr/bin/liggghts): install it with 'apt-get install liggghts' or set HYBRIDGRAN_LIGGGHTS")
 
-
-def liggghts_available():
-    return liggghts_executable() is not None
-
-
-def _require_executable():
-    exe = liggghts_executable()
-    if exe is None:
-        raise EngineError("LIGGGHTS executable 'liggghts' not found (looked at $HYBRIDGRAN_LIGGGHTS, "
-                          "PATH and /usr/bin/liggghts): install it with 'apt-get install liggghts' "
-                          "or set HYBRIDGRAN_LIGGGHTS")
-    return exe
-
-
-@lru_cache(maxsize=None)
-def liggghts_version(exe=None):
-    """The version banner LIGGGHTS prints (e.g. 'LIGGGHTS-PUBLIC 3.8.0'), or None if absent."""
-    exe = exe or liggghts_executable()
-    if exe is None:
+    def executable(self):
+        """$HYBRIDGRAN_LIGGGHTS, then ``liggghts`` on PATH, then /usr/bin/liggghts (None if none is)."""
+        candidates = [os.environ.get(LIGGGHTS_ENV), shutil.which("liggghts"), "/usr/bin/liggghts"]
+        for path in candidates:
+            if path and Path(path).is_file() and os.access(path, os.X_OK):
+                return str(path)
         return None
+
+    def version(self):
+        """The version banner LIGGGHTS prints (e.g. 'LIGGGHTS-PUBLIC 3.8.0'), or None if absent."""
+        exe = self.executable()
+        return None if exe is None else _banner_version(exe)
+
+    def launcher(self, ranks):
+        if not Path(OPENMPI_MPIRUN).is_file():
+            raise EngineError(f"{OPENMPI_MPIRUN} (OpenMPI, which liggghts is built with) not found: "
+                              "apt-get install openmpi-bin, or run with --np 1")
+        return [OPENMPI_MPIRUN, "--allow-run-as-root", "--oversubscribe", "-np", str(ranks)]
+
+    def screen(self, workdir):
+        return Path(workdir) / "screen.liggghts"  # long contact-model notices
+
+
+ENGINE = Liggghts()
+
+
+@cache
+def _banner_version(exe):
     with tempfile.TemporaryDirectory() as tmp:
         deck = Path(tmp) / "empty.in"
         deck.write_text("\n")
         try:
             out = subprocess.run([exe, "-in", str(deck), "-log", "none"], cwd=tmp, capture_output=True,
-                                 text=True, timeout=60).stdout
+                                 text=True, timeout=60, check=False).stdout
         except (OSError, subprocess.TimeoutExpired):
             return None
     for line in out.splitlines():
@@ -112,28 +117,3 @@ def prime_seeds(seed, n):
             candidate += 1000
         candidate += 1
     return out
-
-
-def run_deck(deck, variables, workdir, *, nprocs=1, progress=None, log_name="log.liggghts"):
-    """Run ``liggghts -in deck -var k v ...`` in ``workdir`` (under OpenMPI's mpirun when ``nprocs > 1``).
-
-    ``progress(step)`` is called as thermo lines appear. Returns the wall time in s. A missing
-    executable or a failed run raises :class:`EngineError` naming the deck's ERROR line. The screen
-    output (LIGGGHTS prints long contact-model notices) goes to ``workdir/screen.liggghts``.
-    """
-    exe = _require_executable()
-    workdir = Path(workdir)
-    workdir.mkdir(parents=True, exist_ok=True)
-    cmd = [exe, "-in", str(Path(deck).resolve()), "-log", log_name]
-    for key, value in variables.items():
-        cmd += ["-var", key, str(value)]
-    if nprocs > 1:
-        if not Path(OPENMPI_MPIRUN).is_file():
-            raise EngineError(f"{OPENMPI_MPIRUN} (OpenMPI, which liggghts is built with) not found: "
-                              "apt-get install openmpi-bin, or run with --np 1")
-        cmd = [OPENMPI_MPIRUN, "--allow-run-as-root", "--oversubscribe", "-np", str(int(nprocs)), *cmd]
-    log = workdir / log_name
-    returncode, stderr, wall = run_logged(cmd, workdir, log, progress, screen=workdir / "screen.liggghts")
-    if returncode != 0:
-        raise EngineError(f"LIGGGHTS failed in {workdir} (exit {returncode}): {deck_error(log, stderr)}")
-    return wall
