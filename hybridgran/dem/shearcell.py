@@ -48,10 +48,12 @@ class ShearPreset:
 
 
 PRESETS = {
-    # CI-sized: 10 mm/s keeps the inertial number ~1e-3 (quasi-static), 1500 grains.
-    "quick": ShearPreset("quick", 1500, 12, 8, 0.01, 0.15, 500.0, 40, 0.2, 4.0, 0.01),
-    # the paper's protocol: Vs = 1 mm/s, larger cell, to large deformation and back.
-    "paper": ShearPreset("paper", 1500, 12, 8, 0.001, 0.2, 500.0, 60, 0.2, 4.0, 0.02),
+    # CI-sized: 10 mm/s keeps the inertial number ~1e-3 (quasi-static).
+    "quick": ShearPreset(name="quick", natoms=1500, nx=12, ny=8, velocity_mps=0.01, gamma=0.15, sigma_n_Pa=500.0,
+                         nstates=40, dt_factor=0.2, cell_height_d=4.0, tcomp_s=0.01),
+    # the paper's protocol: Vs = 1 mm/s in the same cell as "quick", to a larger strain and back.
+    "paper": ShearPreset(name="paper", natoms=1500, nx=12, ny=8, velocity_mps=0.001, gamma=0.2, sigma_n_Pa=500.0,
+                         nstates=60, dt_factor=0.2, cell_height_d=4.0, tcomp_s=0.02),
 }
 
 
