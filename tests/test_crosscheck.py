@@ -16,6 +16,7 @@ from hybridgran.io.runfolder import SUMMARY_SCHEMA
 from hybridgran import engines
 from hybridgran.cli import crosscheck as crosscheck_cli
 from hybridgran.dem import collapse as crosscheck
+from hybridgran.dem.packing import packing_grid
 from hybridgran.engines.liggghts import prime_seeds
 from hybridgran.errors import EngineError, InputError
 from hybridgran.io.files import read_csv, read_json
@@ -173,7 +174,7 @@ def test_packing_grid_of_a_cubic_lattice_is_pi_over_6():
     ix, iy, iz = np.meshgrid(np.arange(40), np.arange(5), np.arange(20), indexing="ij")
     x, z = (ix.ravel() + 0.5) * a, (iz.ravel() + 0.5) * a
     r = np.full(x.shape, 0.5 * a)
-    xc, zc, phi = crosscheck.packing_grid(x, z, r, depth, (0.0, 40 * a), 0.4 * a, a, z_max=30 * a)
+    xc, zc, phi = packing_grid(x, z, r, depth, (0.0, 40 * a), 0.4 * a, a, z_max=30 * a)
     inside = np.ix_((xc > 4 * a) & (xc < 36 * a), (zc > 4 * a) & (zc < 16 * a))
     assert np.allclose(phi[inside], math.pi / 6, rtol=0.01)
     floor = np.ix_((xc > 4 * a) & (xc < 36 * a), zc < a)

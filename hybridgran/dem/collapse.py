@@ -30,7 +30,6 @@ placement, settling with every wall in place, levelling at the column height, se
 of the scene's walls at t = 0, collapse until at rest (kinetic energy below 1e-4 of the potential
 energy released) or ``[dem] t_end_s``. Output times are t = step * dt after the removal.
 """
-import functools
 import math
 import platform
 import re
@@ -41,13 +40,20 @@ import numpy as np
 from hybridgran import __version__, engines
 from hybridgran.collapse import geometry
 from hybridgran.collapse.geometry import CollapseGeometry
-from hybridgran.collapse.output import PACKING_COLORMAP, PACKING_RANGE, CollapseRecorder
-from hybridgran.io.dumps import iter_frames
-from hybridgran.errors import EngineError, InputError
-from hybridgran.io.figures import pyplot, save_png, stacked_panels
-from hybridgran.io.files import atomic_path
+from hybridgran.collapse.output import PACKING_RANGE, CollapseRecorder
 from hybridgran.config.materials import Materials, load_materials
 from hybridgran.config.scene import Scene, load_scene
+from hybridgran.dem.packing import (
+    GRID_CELL_DIAMETERS,
+    GRID_KERNEL_DIAMETERS,
+    packing_grid,
+    plot_grids,
+    sample_grid,
+    write_grids,
+)
+from hybridgran.errors import EngineError, InputError
+from hybridgran.io.dumps import iter_frames
+from hybridgran.io.figures import pyplot
 
 QUICK_GRAIN_DIAMETER_M = 1.5e-3
 QUICK_SCALE = 0.5                   # quick: the scene's column and floor at half size, same depth
@@ -63,8 +69,6 @@ DEM_DEFAULTS = {"grain_diameter_m": QUICK_GRAIN_DIAMETER_M, "depth_treatment": "
                 "t_end_s": 2.0, "output_interval_s": 0.01, "seed": 4242, "liggghts_rolling": "epsd2"}
 MAX_GRAINS = 2_000_000
 ASSUMED_PACKING = 0.55              # only to size the run before it starts (the deck's phi_settled)
-GRID_CELL_DIAMETERS = 0.5           # packing grid spacing, grain diameters
-GRID_KERNEL_DIAMETERS = 1.0         # Gaussian coarse-graining width (standard deviation), diameters
 
 
 # ---- inputs -------------------------------------------------------------------------------------
@@ -242,43 +246,6 @@ def front_position(geometry, cols, fraction):
     return float((low[0] if len(low) else len(h)) * geometry.bin_width_m)
 
 
-def packing_grid(x, z, radius, depth_m, x_range, cell_m, kernel_m, z_max=None):
-    """Depth-averaged packing fraction on a regular x-z grid: grain volumes binned in cells of
-    ``cell_m`` (divided by cell area x depth), smoothed by a Gaussian of standard deviation
-    ``kernel_m`` and renormalised by the smoothed indicator of the grid, so the floor and end walls
-    (the grid's edges) do not dilute it (coarse-graining, Weinhart et al. 2012, Granul. Matter 14).
-
-    x, z, radius: (N,) m. Returns (x centres (nx,), z centres (nz,), phi (nx, nz))."""
-    from scipy.ndimage import gaussian_filter
-
-    top = float(np.max(z + radius)) if len(z) else cell_m
-    z_max = z_max or top + 4.0 * kernel_m
-    x_edges = np.arange(x_range[0], x_range[1] + cell_m, cell_m)
-    z_edges = np.arange(0.0, z_max + cell_m, cell_m)
-    volume = 4.0 / 3.0 * np.pi * radius ** 3
-    binned, _, _ = np.histogram2d(x, z, bins=[x_edges, z_edges], weights=volume)
-    raw = binned / (cell_m * cell_m * depth_m)
-    sigma = kernel_m / cell_m
-    phi = gaussian_filter(raw, sigma, mode="constant") / _grid_norm(raw.shape, sigma)
-    return 0.5 * (x_edges[1:] + x_edges[:-1]), 0.5 * (z_edges[1:] + z_edges[:-1]), phi
-
-
-@functools.lru_cache(maxsize=4)
-def _grid_norm(shape, sigma):
-    """The smoothed indicator of a grid (the same for every frame of a run: computed once)."""
-    from scipy.ndimage import gaussian_filter
-
-    norm = gaussian_filter(np.ones(shape), sigma, mode="constant")
-    norm.flags.writeable = False
-    return norm
-
-
-def _sample(xc, zc, phi, x, z):
-    ix = np.clip(np.round((x - xc[0]) / (xc[1] - xc[0])).astype(int), 0, len(xc) - 1)
-    iz = np.clip(np.round((z - zc[0]) / (zc[1] - zc[0])).astype(int), 0, len(zc) - 1)
-    return phi[ix, iz]
-
-
 class CollapseOutputs:
     """The collapse's outputs, written frame by frame from the engine's dumps: :meth:`poll` while the
     engine runs feeds every dump it has finished writing (reading, coarse-graining, profile and VTU
@@ -331,7 +298,7 @@ class CollapseOutputs:
         lo, hi = floor_span(self.scene)
         self.xc, self.zc, phi = packing_grid(cols["x"], cols["z"], cols["radius"], self.scene.depth_m, (lo, hi),
                                              self.cell, self.kernel, self.z_max)
-        packing = _sample(self.xc, self.zc, phi, cols["x"], cols["z"])
+        packing = sample_grid(self.xc, self.zc, phi, cols["x"], cols["z"])
         positions = np.column_stack([cols["x"], cols["y"], cols["z"]])
         velocity = np.column_stack([cols["vx"], cols["vy"], cols["vz"]])
         self.recorder.add_frame(t, positions, cols["radius"], velocity=velocity, packing=packing,
@@ -391,34 +358,10 @@ class CollapseOutputs:
                              "colour_range": list(PACKING_RANGE)},
             "dumps": "dem/dump.collapse.<step>.txt (t = step * dt_s), dem/dump.settled.txt, dem/dump.final.txt",
         }
-        pick = _write_grids(self.out_dir, recorder, self.grids, self.xc, self.zc)
-        jobs = [lambda: _plot_grids(self.out_dir, self.grids, pick, self.xc, self.zc, summary)] if scene.output["figures"] else []
+        pick = write_grids(self.out_dir, recorder, self.grids, self.xc, self.zc)
+        jobs = []
+        if scene.output["figures"]:
+            jobs.append(lambda: plot_grids(self.out_dir, self.grids, pick, self.xc, self.zc, summary))
         return recorder.finish(summary, extra_figures=jobs)
 
 
-def _write_grids(out_dir, recorder, grids, xc, zc):
-    """packing_grid.npz: the coarse-grained maps at the map times and the last; returns their times."""
-    times = sorted(grids)
-    pick = sorted({min(times, key=lambda t: abs(t - m)) for m in recorder.map_times_s if m <= times[-1] * 1.5}
-                  | {times[-1]})
-    arrays = {"x_m": xc, "z_m": zc, "times_s": np.array(pick)}
-    arrays.update({f"phi_{i}": grids[t] for i, t in enumerate(pick)})
-    with atomic_path(Path(out_dir) / "packing_grid.npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-    return pick
-
-
-def _plot_grids(out_dir, grids, pick, xc, zc, summary):
-    """packing_grid.png: the maps of packing_grid.npz; returns its path."""
-    fig, axes, cax = stacked_panels(len(pick), (xc[-1] - xc[0]) / max(zc[-1], 1e-12))
-    for ax, t in zip(axes, pick):
-        im = ax.imshow(grids[t].T, origin="lower", extent=(xc[0], xc[-1], zc[0], zc[-1]),
-                       cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0], vmax=PACKING_RANGE[1], aspect="equal")
-        ax.set_title(f"{summary['engine']}  t = {t:.3f} s  ({summary['n_particles']} grains of "
-                     f"{summary['grain_diameter_m'] * 1e3:.2g} mm)", fontsize=8)
-        ax.set_ylabel("z (m)")
-        ax.set_ylim(0, zc[-1])
-    axes[-1].set_xlabel("x (m)")
-    fig.colorbar(im, cax=cax, label="packing fraction (coarse-grained)")
-    return save_png(fig, Path(out_dir) / "packing_grid.png", dpi=120)
