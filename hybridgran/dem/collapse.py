@@ -13,7 +13,7 @@ runout keeps growing, since 2 % of H0 is less than one grain until H0/d > 50 (an
 The contact-model mapping between the engines is documented in :mod:`hybridgran.engines.liggghts`.
 
 Depth. ``[dem] depth_treatment = "walls"`` (default): frictional front and back walls ``depth_m``
-apart (the paper's 5 mm channel; the side walls are part of the physics, DIGEST); ``"periodic"``: a
+apart (the paper's 5 mm channel; the side walls are part of the physics); ``"periodic"``: a
 periodic depth without walls. The floor is a flat wall with the wall friction and rolling resistance.
 
 Presets (scene overrides applied under the user's ``--set``):
@@ -30,31 +30,31 @@ placement, settling with every wall in place, levelling at the column height, se
 of the scene's walls at t = 0, collapse until at rest (kinetic energy below 1e-4 of the potential
 energy released) or ``[dem] t_end_s``. Output times are t = step * dt after the removal.
 """
-import argparse
-import functools
-import json
 import math
 import platform
 import re
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from hybridgran import __version__
+from hybridgran import __version__, engines
 from hybridgran.collapse import geometry
 from hybridgran.collapse.geometry import CollapseGeometry
-from hybridgran.collapse.output import PACKING_COLORMAP, PACKING_RANGE, CollapseRecorder
-from hybridgran.io.dumps import iter_frames
-from hybridgran.errors import EngineError, InputError
-from hybridgran.io.figures import pyplot, save_png, stacked_panels
-from hybridgran.io.files import atomic_path
+from hybridgran.collapse.output import PACKING_RANGE, CollapseRecorder
 from hybridgran.config.materials import Materials, load_materials
 from hybridgran.config.scene import Scene, load_scene
+from hybridgran.dem.packing import (
+    GRID_CELL_DIAMETERS,
+    GRID_KERNEL_DIAMETERS,
+    packing_grid,
+    plot_grids,
+    sample_grid,
+    write_grids,
+)
+from hybridgran.errors import EngineError, InputError
+from hybridgran.io.dumps import iter_frames
+from hybridgran.io.figures import pyplot
 
-ENGINES = ("lammps", "liggghts")
-DECKS = {"lammps": "collapse.in", "liggghts": "collapse.liggghts.in"}
 QUICK_GRAIN_DIAMETER_M = 1.5e-3
 QUICK_SCALE = 0.5                   # quick: the scene's column and floor at half size, same depth
 FULL_GRAIN_DIAMETER_M = 1.0e-3      # see workflows/dem_grain_convergence.py
@@ -69,8 +69,6 @@ DEM_DEFAULTS = {"grain_diameter_m": QUICK_GRAIN_DIAMETER_M, "depth_treatment": "
                 "t_end_s": 2.0, "output_interval_s": 0.01, "seed": 4242, "liggghts_rolling": "epsd2"}
 MAX_GRAINS = 2_000_000
 ASSUMED_PACKING = 0.55              # only to size the run before it starts (the deck's phi_settled)
-GRID_CELL_DIAMETERS = 0.5           # packing grid spacing, grain diameters
-GRID_KERNEL_DIAMETERS = 1.0         # Gaussian coarse-graining width (standard deviation), diameters
 
 
 # ---- inputs -------------------------------------------------------------------------------------
@@ -175,24 +173,6 @@ def deck_variables(scene, materials, engine):
     return {k: (repr(float(v)) if isinstance(v, float) else v) for k, v in out.items()}
 
 
-def _engine(engine):
-    if engine not in ENGINES:
-        raise InputError(f"engine {engine!r}: unknown; engines: {', '.join(ENGINES)}")
-    if engine == "lammps":
-        from hybridgran.engines import lammps as module
-
-        if not module.lammps_available():
-            raise EngineError("LAMMPS not found: pip install 'lammps[mpi]' (the 'lmp' launcher)")
-        return module, module.deck_path(DECKS[engine]), "log.lammps", module.lammps_version()
-    from hybridgran.engines import lammps as lammps_module
-    from hybridgran.engines import liggghts as module
-
-    if not module.liggghts_available():
-        raise EngineError("LIGGGHTS executable 'liggghts' not found (looked at $HYBRIDGRAN_LIGGGHTS, PATH "
-                          "and /usr/bin/liggghts): install it with 'apt-get install liggghts'")
-    return module, lammps_module.deck_path(DECKS[engine]), "log.liggghts", module.liggghts_version()
-
-
 # ---- the run ------------------------------------------------------------------------------------
 def run_crosscheck(engine, scene="one-sided", preset="quick", overrides=None, out_dir="crosscheck",
                    materials=None, nprocs=1, progress=None):
@@ -206,13 +186,13 @@ def run_crosscheck(engine, scene="one-sided", preset="quick", overrides=None, ou
     progress: ``progress(stage, t_s)`` while the engine runs (stage 'settling' or 'collapse', t_s the
     simulated time of the stage).
     """
-    if engine not in ENGINES:
-        raise InputError(f"engine {engine!r}: unknown; engines: {', '.join(ENGINES)}")
+    dem_engine = engines.get(engine)
     scene = resolve_scene(scene, preset, overrides)
     if not isinstance(materials, Materials):
         materials = load_materials(materials)
     check_buildable(scene, materials)
-    module, deck, log_name, version = _engine(engine)
+    dem_engine.require()
+    deck = engines.deck_path(dem_engine.deck_name)
     out_dir = Path(out_dir)
     run_dir = out_dir / "dem"
     for old in [*run_dir.glob("dump.*.txt"), out_dir / "summary.json"]:
@@ -227,38 +207,9 @@ def run_crosscheck(engine, scene="one-sided", preset="quick", overrides=None, ou
             stage = "collapse" if (run_dir / "dump.settled.txt").is_file() else "settling"
             progress(stage, step * dt)
 
-    wall_time = module.run_deck(deck, variables, run_dir, nprocs=int(nprocs), progress=engine_progress,
-                                log_name=log_name)
-    return outputs.finish(wall_time=wall_time, version=version, preset=preset, nprocs=nprocs, deck=deck,
-                          deck_parameters=deck_parameters(run_dir / log_name))
-
-
-def _status(path):
-    """'key value key value ...' status line written by the deck -> dict of floats."""
-    try:
-        words = Path(path).read_text().split()
-    except OSError:
-        raise EngineError(f"{path}: the deck did not write its status line; see the log beside it") from None
-    return {words[i]: float(words[i + 1]) for i in range(0, len(words) - 1, 2)}
-
-
-def deck_parameters(log):
-    """The derived contact parameters the deck prints on its 'HYBRIDGRAN' line (kR, rest_liggghts, ...)."""
-    try:
-        text = Path(log).read_text(errors="replace")
-    except OSError:
-        return {}
-    for line in text.splitlines():
-        if line.startswith("HYBRIDGRAN "):
-            words = line.split()[1:]
-            out = {}
-            for key, value in zip(words[::2], words[1::2]):
-                try:
-                    out[key] = float(value)
-                except ValueError:
-                    out[key] = value
-            return out
-    return {}
+    wall_time = dem_engine.run(deck, variables, run_dir, ranks=int(nprocs), progress=engine_progress)
+    return outputs.finish(wall_time=wall_time, version=dem_engine.version(), preset=preset, nprocs=nprocs,
+                          deck=deck, deck_parameters=engines.deck_parameters(run_dir / dem_engine.log_name))
 
 
 def _frame_step(path):
@@ -293,43 +244,6 @@ def front_position(geometry, cols, fraction):
     xc, h = free_surface_profile(geometry.distance(cols["x"]), cols["z"] + cols["radius"], geometry.bin_width_m)
     low = np.nonzero(h < fraction * geometry.initial_height_m)[0]
     return float((low[0] if len(low) else len(h)) * geometry.bin_width_m)
-
-
-def packing_grid(x, z, radius, depth_m, x_range, cell_m, kernel_m, z_max=None):
-    """Depth-averaged packing fraction on a regular x-z grid: grain volumes binned in cells of
-    ``cell_m`` (divided by cell area x depth), smoothed by a Gaussian of standard deviation
-    ``kernel_m`` and renormalised by the smoothed indicator of the grid, so the floor and end walls
-    (the grid's edges) do not dilute it (coarse-graining, Weinhart et al. 2012, Granul. Matter 14).
-
-    x, z, radius: (N,) m. Returns (x centres (nx,), z centres (nz,), phi (nx, nz))."""
-    from scipy.ndimage import gaussian_filter
-
-    top = float(np.max(z + radius)) if len(z) else cell_m
-    z_max = z_max or top + 4.0 * kernel_m
-    x_edges = np.arange(x_range[0], x_range[1] + cell_m, cell_m)
-    z_edges = np.arange(0.0, z_max + cell_m, cell_m)
-    volume = 4.0 / 3.0 * np.pi * radius ** 3
-    binned, _, _ = np.histogram2d(x, z, bins=[x_edges, z_edges], weights=volume)
-    raw = binned / (cell_m * cell_m * depth_m)
-    sigma = kernel_m / cell_m
-    phi = gaussian_filter(raw, sigma, mode="constant") / _grid_norm(raw.shape, sigma)
-    return 0.5 * (x_edges[1:] + x_edges[:-1]), 0.5 * (z_edges[1:] + z_edges[:-1]), phi
-
-
-@functools.lru_cache(maxsize=4)
-def _grid_norm(shape, sigma):
-    """The smoothed indicator of a grid (the same for every frame of a run: computed once)."""
-    from scipy.ndimage import gaussian_filter
-
-    norm = gaussian_filter(np.ones(shape), sigma, mode="constant")
-    norm.flags.writeable = False
-    return norm
-
-
-def _sample(xc, zc, phi, x, z):
-    ix = np.clip(np.round((x - xc[0]) / (xc[1] - xc[0])).astype(int), 0, len(xc) - 1)
-    iz = np.clip(np.round((z - zc[0]) / (zc[1] - zc[0])).astype(int), 0, len(zc) - 1)
-    return phi[ix, iz]
 
 
 class CollapseOutputs:
@@ -384,7 +298,7 @@ class CollapseOutputs:
         lo, hi = floor_span(self.scene)
         self.xc, self.zc, phi = packing_grid(cols["x"], cols["z"], cols["radius"], self.scene.depth_m, (lo, hi),
                                              self.cell, self.kernel, self.z_max)
-        packing = _sample(self.xc, self.zc, phi, cols["x"], cols["z"])
+        packing = sample_grid(self.xc, self.zc, phi, cols["x"], cols["z"])
         positions = np.column_stack([cols["x"], cols["y"], cols["z"]])
         velocity = np.column_stack([cols["vx"], cols["vy"], cols["vz"]])
         self.recorder.add_frame(t, positions, cols["radius"], velocity=velocity, packing=packing,
@@ -395,7 +309,8 @@ class CollapseOutputs:
     def finish(self, *, wall_time, version, preset, nprocs, deck, deck_parameters):
         """After the engine: the remaining dumps, the final state, packing_grid.*, figures, summary.json."""
         self.poll(finished=True)
-        settle, collapse = _status(self.run_dir / "settle.txt"), _status(self.run_dir / "collapse.txt")
+        settle = engines.read_status(self.run_dir / "settle.txt")
+        collapse = engines.read_status(self.run_dir / "collapse.txt")
         final_step, final = _columns(self.run_dir / "dump.final.txt")
         if self.last is None or final_step * self.dt > self.last[0] + 0.5 * self.dt:
             self._add(final_step * self.dt, final)
@@ -443,34 +358,10 @@ class CollapseOutputs:
                              "colour_range": list(PACKING_RANGE)},
             "dumps": "dem/dump.collapse.<step>.txt (t = step * dt_s), dem/dump.settled.txt, dem/dump.final.txt",
         }
-        pick = _write_grids(self.out_dir, recorder, self.grids, self.xc, self.zc)
-        jobs = [lambda: _plot_grids(self.out_dir, self.grids, pick, self.xc, self.zc, summary)] if scene.output["figures"] else []
+        pick = write_grids(self.out_dir, recorder, self.grids, self.xc, self.zc)
+        jobs = []
+        if scene.output["figures"]:
+            jobs.append(lambda: plot_grids(self.out_dir, self.grids, pick, self.xc, self.zc, summary))
         return recorder.finish(summary, extra_figures=jobs)
 
 
-def _write_grids(out_dir, recorder, grids, xc, zc):
-    """packing_grid.npz: the coarse-grained maps at the map times and the last; returns their times."""
-    times = sorted(grids)
-    pick = sorted({min(times, key=lambda t: abs(t - m)) for m in recorder.map_times_s if m <= times[-1] * 1.5}
-                  | {times[-1]})
-    arrays = {"x_m": xc, "z_m": zc, "times_s": np.array(pick)}
-    arrays.update({f"phi_{i}": grids[t] for i, t in enumerate(pick)})
-    with atomic_path(Path(out_dir) / "packing_grid.npz") as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-    return pick
-
-
-def _plot_grids(out_dir, grids, pick, xc, zc, summary):
-    """packing_grid.png: the maps of packing_grid.npz; returns its path."""
-    fig, axes, cax = stacked_panels(len(pick), (xc[-1] - xc[0]) / max(zc[-1], 1e-12))
-    for ax, t in zip(axes, pick):
-        im = ax.imshow(grids[t].T, origin="lower", extent=(xc[0], xc[-1], zc[0], zc[-1]),
-                       cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0], vmax=PACKING_RANGE[1], aspect="equal")
-        ax.set_title(f"{summary['engine']}  t = {t:.3f} s  ({summary['n_particles']} grains of "
-                     f"{summary['grain_diameter_m'] * 1e3:.2g} mm)", fontsize=8)
-        ax.set_ylabel("z (m)")
-        ax.set_ylim(0, zc[-1])
-    axes[-1].set_xlabel("x (m)")
-    fig.colorbar(im, cax=cax, label="packing fraction (coarse-grained)")
-    return save_png(fig, Path(out_dir) / "packing_grid.png", dpi=120)
