@@ -80,7 +80,7 @@ def test_unknown_scene_and_unknown_override():
 
 def test_law_file_of_the_wrong_version(tmp_path):
     from hybridgran.constitutive.lawfile import default_law_path
-    from hybridgran.sph.solver import make_setup
+    from hybridgran.sph.state import make_setup
 
     data = json.loads(default_law_path().read_text())
     data["version"] = 99

@@ -16,7 +16,7 @@ from hybridgran.sph.kernels.constitutive import (QuasiStatic, elastic_moduli_tab
                                          quasi_static_update_3d)
 from hybridgran.sph.kernels.neighbours import IMAGE_SHIFT, INDEX_MASK, NeighbourList, approach_bound
 from hybridgran.sph.kernels.smoothing import SUPPORT
-from hybridgran.sph.solver import Run
+from hybridgran.sph.run import Run
 
 # an isotropic lattice (2 mm in plane, 6 mm / 3 layers across): the uncorrected SPH divergence of the
 # momentum equation is exact for a linear stress only on such a lattice (the paper's 1.23 x 1.67 mm

@@ -6,7 +6,7 @@ import pytest
 from hybridgran.config.scene import load_scene
 from hybridgran.sph.kernels.neighbours import NeighbourList
 from hybridgran.sph.kernels.sleep import awake_set, dummies_read, update_sleep
-from hybridgran.sph.solver import Run
+from hybridgran.sph.run import Run
 
 S = 1e-3
 
@@ -98,7 +98,7 @@ COLLAPSE = {"physics.dimension": 2, "sph.spacing_m": 0.004, "sph.t_end_s": 0.6, 
 def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path):
     """The skip's contract at the coarse paper bed: the same deposit within one spacing, most of it
     asleep at the end (the one-sided column wakes from t = 0, all awake, as the solver starts it)."""
-    from hybridgran.sph.solver import run_collapse
+    from hybridgran.sph.run import run_collapse
 
     off = run_collapse(load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 0.0}), out_dir=tmp_path / "off",
                        progress=False)

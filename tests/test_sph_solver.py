@@ -9,7 +9,7 @@ from hybridgran.errors import InstabilityError
 from hybridgran.io.files import read_csv
 from hybridgran.config.scene import load_scene
 from hybridgran.sph.kernels import equations2d as eq
-from hybridgran.sph.solver import Run, run_collapse
+from hybridgran.sph.run import Run, run_collapse
 
 SMALL_BED = {"physics.dimension": 2, "column.width_m": 0.05, "column.height_m": 0.04, "sph.spacing_m": 0.0025,
              "walls.remove": [],
@@ -198,7 +198,7 @@ def test_particles_clumping_onto_each_other_is_diagnosed():
 
 
 def test_initial_disorder_is_seeded_and_bounded():
-    from hybridgran.sph.solver import initial_particles, make_setup
+    from hybridgran.sph.state import initial_particles, make_setup
 
     def bed(seed):
         sc = load_scene("one-sided", {**SMALL_BED, "sph.initial_disorder": 0.3, "sph.seed": seed})
@@ -267,7 +267,7 @@ def test_a_run_that_compiles_the_kernels_equals_one_that_loads_them(tmp_path):
     import subprocess
     import sys
 
-    script = ("from hybridgran.config.scene import load_scene\nfrom hybridgran.sph.solver import run_collapse\n"
+    script = ("from hybridgran.config.scene import load_scene\nfrom hybridgran.sph.run import run_collapse\n"
               "import sys\nrun_collapse(load_scene('one-sided', {'column.width_m': 0.02, 'column.height_m': 0.015, "
               "'domain.length_m': 0.08, 'physics.settle_time_s': 0.03, 'sph.t_end_s': 0.1, 'output.vtu': False, "
               "'output.figures': False}), out_dir=sys.argv[1], progress=False)\n")

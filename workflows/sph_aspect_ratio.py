@@ -81,7 +81,7 @@ def runout_change(run_dir, h0, window_s=0.1):
 
 def run_one(a, series, spacing, t_end, out_dir, role="sweep", law=None, extra=None):
     from hybridgran.config.scene import load_scene
-    from hybridgran.sph.solver import run_collapse
+    from hybridgran.sph.run import run_collapse
 
     over = scene_overrides(a, series, spacing, t_end, extra)
     run_dir = Path(out_dir) / "runs" / f"{series}_a{a:g}_{1e3 * spacing:.3g}mm"

@@ -23,7 +23,7 @@ from hybridgran.collapse.experiments import LUBE_2005_RUNOUT
 from hybridgran.io.figures import pyplot, save_png
 from hybridgran.io.files import atomic_path, read_csv, write_json
 from hybridgran.config.scene import load_scene
-from hybridgran.sph.solver import run_collapse
+from hybridgran.sph.run import run_collapse
 
 PAPER_ANGLE_DEG = 25.0
 TARGET_WALL_S = 60.0

@@ -46,7 +46,7 @@ PAIR_LOOP_KERNELS = ("velocity_gradient_", "accelerations_")
 # ---- SPH throughput ------------------------------------------------------------------------------
 def _settled_run(scene, settings):
     from hybridgran.config.scene import load_scene
-    from hybridgran.sph.solver import Run
+    from hybridgran.sph.run import Run
 
     sc = load_scene(scene, {**settings, **QUIET_OUTPUT})
     run = Run(sc, out_dir=None, progress=False)
@@ -54,16 +54,20 @@ def _settled_run(scene, settings):
     return run
 
 
-def _time_steps(run, p, n_steps):
-    """Wall time of n_steps solver steps from state p; returns (seconds, new p, mean pair count)."""
+def _time_steps(run, p, n_steps, timer=None):
+    """Wall time of n_steps solver steps from state p; returns (seconds, new p, mean pair count).
+    ``timer`` (a :class:`hybridgran.sph.stepper.KernelTimer`) books the time-step rule and the check."""
     st = run.stepper
+    time_step, check = st.time_step, st.check
+    if timer is not None:
+        time_step, check = timer.wrap("Stepper.time_step", time_step), timer.wrap("Stepper.check", check)
     t = 0.0
     start = time.perf_counter()
     for k in range(n_steps):
-        dt = st.time_step(p)
+        dt = time_step(p)
         p = st.step(p, dt)
         t += dt
-        st.check(p, k, t, dt)
+        check(p, k, t, dt)
     wall = time.perf_counter() - start
     return wall, p, pairs_in_support(p, st.nl, run.setup.h)
 
@@ -131,45 +135,19 @@ def _time_interleaved(run, p, n_steps, blocks=THROUGHPUT_BLOCKS):
 
 
 def step_breakdown(run, p, n_steps):
-    """Where a step's time goes: every Numba kernel the solver calls through ``equations2d``/``equations3d``,
-    the neighbour-table builds, the time-step rule and the blow-up check, timed by wrapping them for
-    ``n_steps`` steps (signature-agnostic; restored afterwards; exclusive times). Returns ({name: s per
-    step}, total s per step, state); the remainder is Python between the calls."""
-    from hybridgran.sph.kernels import equations2d, equations3d
-    from hybridgran.sph import solver
+    """Where a step's time goes: every Numba kernel the stepper calls (:mod:`hybridgran.sph.kernel_calls`),
+    the neighbour-table builds, the time-step rule and the blow-up check, booked by a
+    :class:`hybridgran.sph.stepper.KernelTimer` for ``n_steps`` steps (exclusive times). Returns
+    ({name: s per step}, total s per step, state); the remainder is Python between the calls."""
+    from hybridgran.sph.stepper import KernelTimer
 
-    spent, stack = {}, []
-
-    def timed(name, fn):
-        def wrapper(*args, **kwargs):  # exclusive time: a wrapped call inside another is not counted twice
-            stack.append(0.0)
-            start = time.perf_counter()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                total = time.perf_counter() - start
-                inner = stack.pop()
-                spent[name] = spent.get(name, 0.0) + total - inner
-                if stack:
-                    stack[-1] += total
-        return wrapper
-
-    patched = []
-    for eq in (equations2d, equations3d):
-        for name in dir(eq):
-            fn = getattr(eq, name)
-            if hasattr(fn, "py_func") and fn.py_func.__module__ == eq.__name__:  # a Numba kernel of this module
-                patched.append((eq, name, fn))
-    for cls, name in ((solver.NeighbourList, "build"), (solver.Stepper, "time_step"), (solver.Stepper, "check")):
-        patched.append((cls, name, getattr(cls, name)))
-    for owner, name, fn in patched:
-        setattr(owner, name, timed(f"{getattr(owner, '__name__', owner)}.{name}".replace("hybridgran.sph.", ""), fn))
+    timer = KernelTimer()
+    run.stepper.time_kernels(timer)
     try:
-        wall, p, _ = _time_steps(run, p, n_steps)
+        wall, p, _ = _time_steps(run, p, n_steps, timer)
     finally:
-        for owner, name, fn in patched:
-            setattr(owner, name, fn)
-    per_step = {k: v / n_steps for k, v in sorted(spent.items(), key=lambda kv: -kv[1])}
+        run.stepper.time_kernels(None)
+    per_step = {k: v / n_steps for k, v in sorted(timer.spent.items(), key=lambda kv: -kv[1])}
     return per_step, wall / n_steps, p
 
 
@@ -189,7 +167,7 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
     with one entry per (order, threads) in ``rows``."""
     import numba
 
-    from hybridgran.sph import solver
+    from hybridgran.sph.state import reorder
 
     run = _settled_run(scene, settings)
     p = run.p
@@ -198,15 +176,15 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
     usable = [t for t in threads if t <= max_threads]
     rows = []
     orders = ["cell-sorted"] + (["random"] if unsorted else [])
-    saved_resort = solver.RESORT_EVERY
+    saved_resort = run.stepper.resort_every
     try:
         for order in orders:
             if order == "random":
                 # the bench's only intervention in the solver: turn its periodic re-sort off so that a
                 # shuffled particle order stays shuffled during the measurement
-                solver.RESORT_EVERY = 10 ** 12
+                run.stepper.resort_every = 10 ** 12
                 rng = np.random.default_rng(seed)
-                p = solver.reorder(p, rng.permutation(p.nf))
+                p = reorder(p, rng.permutation(p.nf))
                 run.stepper.nl.build(p.pos, p.nf)
             for nt in usable:
                 numba.set_num_threads(nt)
@@ -228,11 +206,11 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
                     "sph_vs_bound": sph_pairs_per_s / bound_pairs_per_s,
                 })
     finally:
-        solver.RESORT_EVERY = saved_resort
+        run.stepper.resort_every = saved_resort
         numba.set_num_threads(max_threads)
     breakdown = None
     try:
-        p = solver.reorder(p, np.argsort(run.stepper.nl.cell[:p.nf], kind="stable")) if unsorted else p
+        p = reorder(p, np.argsort(run.stepper.nl.cell[:p.nf], kind="stable")) if unsorted else p
         run.stepper.nl.build(p.pos, p.nf)
         per_kernel, step_s, p = step_breakdown(run, p, max(10, n_steps // 2))
         bound_s = _fastest_bound_sum(run, p)
@@ -338,7 +316,8 @@ def memory_probe(scene, settings, n_particles, steps=3):
     import tracemalloc
 
     from hybridgran.config.scene import load_scene
-    from hybridgran.sph.solver import Run, initial_particles
+    from hybridgran.sph.run import Run
+    from hybridgran.sph.state import initial_particles
 
     base = load_scene(scene, {**settings, **QUIET_OUTPUT})
 

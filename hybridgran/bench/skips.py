@@ -99,7 +99,8 @@ def _wall_loops(ctx):
     work but for those dummies; evolving the two states instead would time different dynamics, the
     bed held by the dummies against the bed collapsing)."""
     from hybridgran.config.scene import load_scene
-    from hybridgran.sph.solver import Run, initial_particles, remove_walls, reorder
+    from hybridgran.sph.run import Run
+    from hybridgran.sph.state import initial_particles, remove_walls, reorder
 
     s = ctx.suite
     sc = load_scene(s.scene, {**s.sph_settings, "sph.spacing_m": s.default_spacing})

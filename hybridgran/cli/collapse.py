@@ -26,7 +26,7 @@ def add_cli(subparsers):
 def handler(args):
     """Run the collapse of ``args.scene`` into ``args.out``; print the deposit measures."""
     from hybridgran.config.scene import load_scene
-    from hybridgran.sph.solver import run_collapse
+    from hybridgran.sph.run import run_collapse
 
     scene = load_scene(args.scene, list(args.set))
     summary = run_collapse(scene, law=args.law, materials=args.materials, out_dir=Path(args.out),

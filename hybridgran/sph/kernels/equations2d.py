@@ -1,5 +1,8 @@
 """SPH equations of the collapse, 2-D plane strain (x horizontal, z vertical). Module-level Numba
-kernels over plain arrays; :mod:`hybridgran.sph.solver` chooses and calls them.
+kernels over plain arrays; :mod:`hybridgran.sph.stepper` calls them through the keyword entry points
+of :mod:`hybridgran.sph.kernel_calls`. One module (over 400 lines) because it holds one step's
+kernels of one dimension, in the order a step calls them, each with the equation it implements;
+:mod:`.equations3d` is its quasi-3-D twin, kernel for kernel.
 
 Arrays hold the moving (granular) particles first, ``0 <= i < nf``, then the fixed wall (dummy)
 particles. Per particle: ``pos`` (N, 2), ``vel`` (N, 2), ``rho`` (N,) bulk density, ``mass`` (N,)

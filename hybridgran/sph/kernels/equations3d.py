@@ -1,6 +1,7 @@
 """SPH equations of the collapse, quasi-3-D: the channel's depth is resolved (x along the channel, y
 across its depth 0 <= y <= W, z vertical), the paper's 65 x 48 x 3 particles. The same equations
-and remedies as :mod:`hybridgran.sph.kernels.equations2d` (read its docstring first); what differs:
+and remedies as :mod:`hybridgran.sph.kernels.equations2d` (read its docstring first; one module of
+one step's kernels for the same reason); what differs:
 
 * the 3-D Wendland C2 kernel, a 3 x 3 corrected velocity gradient (Bonet & Lok 1999), Voigt
   6-vector stresses (xx, yy, zz, xy, yz, zx; compressive positive) and the quasi-3-D law update
