@@ -355,16 +355,18 @@ def memory_probe(scene, settings, n_particles, steps=3):
 
 
 def _probe_in_child(function, kwargs, timeout_s, cwd):
-    code = ("import json, sys\nfrom hybridgran.bench import perf as bench_perf\n"
-            f"out = bench_perf.{function}(**json.loads(sys.argv[1]))\nprint('BENCH-RESULT ' + json.dumps(out))\n")
+    """Run ``function`` of this module with ``kwargs`` in a child (:mod:`hybridgran.bench.probe`);
+    returns (its result, "") or (None, why)."""
+    from hybridgran.bench.probe import RESULT_PREFIX
+
     try:
-        proc = subprocess.run([sys.executable, "-c", code, json.dumps(kwargs)], capture_output=True, text=True,
-                              timeout=timeout_s, env=child_env(), cwd=cwd)
+        proc = subprocess.run([sys.executable, "-m", "hybridgran.bench.probe", function, json.dumps(kwargs)],
+                              capture_output=True, text=True, timeout=timeout_s, env=child_env(), cwd=cwd)
     except subprocess.TimeoutExpired:
         return None, f"timeout after {timeout_s:g} s"
     for line in proc.stdout.splitlines():
-        if line.startswith("BENCH-RESULT "):
-            return json.loads(line[len("BENCH-RESULT "):]), ""
+        if line.startswith(RESULT_PREFIX):
+            return json.loads(line[len(RESULT_PREFIX):]), ""
     tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
     return None, f"exit {proc.returncode}: {tail[0][:300]}"
 
