@@ -265,7 +265,7 @@ def collapse(scene="one-sided", law=None, overrides=None, out=None, materials=No
     run of the same scene. Raises InputError for a bad argument, InstabilityError on a blow-up (the frames
     written so far and summary.json stay in ``out``).
     """
-    from hybridgran.sph.solver import run_collapse
+    from hybridgran.sph.run import run_collapse
 
     scene = _load_scene(scene, overrides)
     law = _law_arg(law)
