@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybridgran.bench.suite import ROW_FIELDS, SECTIONS, SUITES, run_bench
+from hybridgran.bench.context import ROW_FIELDS, Context
+from hybridgran.bench.suite import SECTIONS, SUITES, run_bench
 from hybridgran.bench.runs import ERROR_KEYS, REPEAT_STUDY, RunResult, deposit_errors, non_finite_outputs, observed_order
 from hybridgran.bench.stability import CLASSES, Case, classify, scaled_law, stability_margin
 from hybridgran.errors import InputError
@@ -103,7 +104,7 @@ def test_scaled_law_scales_the_stiffness_terms_only(tmp_path):
 
 
 def test_law_change_is_zero_for_the_same_law_and_the_factor_for_a_scaled_one(tmp_path):
-    from hybridgran.bench.suite import law_change
+    from hybridgran.bench.convergence import law_change
     from hybridgran.constitutive.lawfile import default_law_path
 
     same = law_change(default_law_path(), default_law_path())
@@ -166,7 +167,7 @@ def test_pair_counts_of_ours_and_of_the_peer_are_the_same_definition():
     k-d tree over all points) give the brute-force count of (moving i, any j != i, |r_ij| < 2h)."""
     from types import SimpleNamespace
 
-    from hybridgran.bench.peer import pairs_within
+    from hybridgran.bench.peer_case import pairs_within
     from hybridgran.bench.perf import pairs_in_support
 
     rng = np.random.default_rng(3)
@@ -375,7 +376,7 @@ def test_resume_reuses_only_a_finished_case_with_the_same_command(tmp_path, monk
 def test_resume_reuses_a_finished_shear_cell_case(tmp_path, monkeypatch):
     import shutil
 
-    import hybridgran.bench.suite as bench
+    import hybridgran.bench.convergence as convergence
     import hybridgran.engines.lammps as engine
     import hybridgran.dem.shearcell as shearcell
     from hybridgran.constitutive.lawfile import default_law_path
@@ -395,8 +396,8 @@ def test_resume_reuses_a_finished_shear_cell_case(tmp_path, monkeypatch):
     grid = ({"velocity_mps": 0.01}, {"velocity_mps": 0.01, "natoms": 3000})
     suite = SUITES["smoke"].__class__("t", "test", shear_grid=grid)
     for resume, expected_calls in ((False, 2), (True, 2), (False, 4)):
-        ctx = bench.Context(suite, tmp_path, progress=False, resume=resume)
-        bench.shear_convergence(ctx)
+        ctx = Context(suite, tmp_path, progress=False, resume=resume)
+        convergence.shear_convergence(ctx)
         assert len(calls) == expected_calls
         assert [r["resumed"] for r in ctx.rows] == [resume, resume]
         assert all(r["err_tau_over_p_rel"] == 0.0 for r in ctx.rows)

@@ -1,6 +1,7 @@
 """CSV tables of a bench run and the short README table (Markdown)."""
 from pathlib import Path
 
+from hybridgran.bench.context import ROW_FIELDS
 from hybridgran.io.files import atomic_path, write_csv
 
 RUN_EXTRAS = ("seed", "grain_diameter_m", "velocity_mps", "tau_over_p", "err_tau_over_p_rel", "lammps_time_s",
@@ -22,8 +23,6 @@ def _cell(value):
 
 def write_tables(out_dir, data, stability_rows):
     """Write the CSV tables; returns their file names."""
-    from hybridgran.bench.suite import ROW_FIELDS
-
     out_dir = Path(out_dir)
     written = []
 
