@@ -6,12 +6,13 @@ virtual environment with ``pip install pysph==1.0b2``). When neither has it, or 
 run, the result is ``pysph: unavailable (reason)``, not a failure of the bench.
 
 The case is PySPH's 2-D dam break (a 1 x 2 m water column in a 4 x 4 m tank, WCSPH, Wendland quintic
-kernel, hdx = 1.3) built here with h and m set from dx (h = hdx dx, m = rho0 dx^2): the shipped
-example fixes h and ignores ``--dx``, and diverges at fine dx. It runs serially (OMP_NUM_THREADS=1,
-no ``--openmp``). ``app.setup`` generates and compiles the Cython (or loads it from ``~/.pysph``) and
-a few warm-up steps follow; the timed steps continue the same solver, and are timed from the end of
-the first timed step to the end of the last (a post-step callback), so neither the compile, nor
-``solve()``'s initial acceleration evaluation and output, are in the time.
+kernel, hdx = 1.3) built in :mod:`hybridgran.bench.peer_case` with h and m set from dx (h = hdx dx,
+m = rho0 dx^2): the shipped example fixes h and ignores ``--dx``, and diverges at fine dx. It runs
+serially (OMP_NUM_THREADS=1, no ``--openmp``). ``app.setup`` generates and compiles the Cython (or
+loads it from ``~/.pysph``) and a few warm-up steps follow; the timed steps continue the same
+solver, and are timed from the end of the first timed step to the end of the last (a post-step
+callback), so neither the compile, nor ``solve()``'s initial acceleration evaluation and output, are
+in the time.
 
 Pair interactions per step are counted as for our solver (:func:`hybridgran.bench.perf.pairs_in_support`):
 pairs of a fluid (moving) particle with any other particle, fluid or boundary, closer than the
@@ -19,92 +20,16 @@ kernel support 2h (strictly), on the state at the end of the timed steps, counte
 whatever the number of passes the scheme makes (PySPH's EPEC integrator evaluates twice a step; the
 boundary particles' own continuity loop is not counted, as our wall dummies' loops are not).
 """
-import inspect
 import json
 import os
 import shutil
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 PYSPH_VERSION = "1.0b2"
 
-CASE = textwrap.dedent('''
-    import json, sys, time
-    import numpy as np
-    from pysph.base.kernels import WendlandQuintic
-    from pysph.base.utils import get_particle_array
-    from pysph.solver.application import Application
-    from pysph.sph.scheme import WCSPHScheme
-
-    dx, n_steps, out = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
-    ro, g, hdx, H, W, L = 1000.0, 9.81, 1.3, 2.0, 1.0, 4.0
-    co = 10.0 * np.sqrt(2 * g * H)
-    h = hdx * dx
-    dt = 0.125 * h / co
-
-    def block(x0, x1, y0, y1):
-        x, y = np.mgrid[x0 + dx / 2:x1:dx, y0 + dx / 2:y1:dx]
-        return x.ravel(), y.ravel()
-
-    class DamBreak(Application):
-        def create_particles(self):
-            xf, yf = block(0.0, W, 0.0, H)
-            layers = 3
-            xo, yo = block(-layers * dx, L + layers * dx, -layers * dx, L)
-            wall = (xo < 0) | (xo > L) | (yo < 0)
-            fluid = get_particle_array(name="fluid", x=xf, y=yf, h=h, m=ro * dx * dx, rho=ro)
-            boundary = get_particle_array(name="boundary", x=xo[wall], y=yo[wall], h=h, m=ro * dx * dx, rho=ro)
-            self.scheme.setup_properties([fluid, boundary])
-            return [fluid, boundary]
-
-        def create_scheme(self):
-            return WCSPHScheme(["fluid"], ["boundary"], dim=2, rho0=ro, c0=co, h0=h, hdx=hdx, gy=-g,
-                               alpha=0.1, beta=0.0, gamma=7.0, hg_correction=True, tensile_correction=False)
-
-        def configure_scheme(self):
-            self.scheme.configure_solver(kernel=WendlandQuintic(dim=2), dt=dt, tf=n_steps * dt,
-                                         adaptive_timestep=False, pfreq=10 ** 9)
-
-    app = DamBreak(fname="dam_break")
-    start = time.perf_counter()
-    app.setup(["--disable-output", "-d", out + "/run", "-q"])  # generates and compiles the Cython
-    app.solver.set_final_time(5 * dt)
-    app.solver.solve(False)
-    setup_time = time.perf_counter() - start
-    stamps = []
-    app.solver.add_post_step_callback(lambda solver: stamps.append(time.perf_counter()))
-    app.solver.set_final_time(app.solver.t + (n_steps + 1) * dt)
-    app.solver.solve(False)
-    steps = len(stamps) - 1  # timed: from the end of the first of these steps to the end of the last
-    wall = stamps[-1] - stamps[0]
-    fluid, boundary = app.particles
-    pts = np.column_stack([np.concatenate([fluid.x, boundary.x]), np.concatenate([fluid.y, boundary.y])])
-    nf = len(fluid.x)
-    support = 2.0 * h  # WendlandQuintic's radius_scale
-    pairs = pairs_within(pts, nf, support)
-    print("BENCH-RESULT " + json.dumps({
-        "n_particles": nf, "n_boundary": len(boundary.x), "n_steps": steps, "dx_m": dx, "h_m": h,
-        "support_m": support, "dt_s": dt, "wall_time_s": wall, "setup_and_compile_wall_time_s": setup_time,
-        "pairs_per_step": pairs, "neighbours_per_particle": pairs / nf,
-        "particle_steps_per_s": nf * steps / wall,
-        "pair_interactions_per_s": pairs * steps / wall}))
-''')
-
-
-def pairs_within(points, n_moving, support):
-    """Pairs (i < n_moving, j != i any) of ``points`` (N, d) closer than ``support`` (strictly): the
-    definition of :func:`hybridgran.bench.perf.pairs_in_support`, here without a neighbour table (its
-    source runs inside the PySPH interpreter, so numpy and scipy only)."""
-    import numpy as np
-    from scipy.spatial import cKDTree
-
-    within = cKDTree(points).query_ball_point(points[:n_moving], r=np.nextafter(support, 0.0), return_length=True)
-    return int(np.sum(within) - n_moving)  # each point finds itself
-
-
-CASE = CASE.replace("\napp = DamBreak(", "\n" + inspect.getsource(pairs_within) + "\n\napp = DamBreak(", 1)
+CASE = Path(__file__).with_name("peer_case.py")  # a script: the PySPH interpreter need not have hybridgran
 
 
 def find_pysph():
@@ -150,7 +75,7 @@ def pysph_dam_break(work_dir, quick=True, timeout_s=900):
     work_dir = Path(work_dir)
     work_dir.mkdir(parents=True, exist_ok=True)
     script = work_dir / "pysph_dam_break.py"
-    script.write_text(CASE)
+    shutil.copy(CASE, script)  # the case beside its outputs, as it ran
     dx, steps = (0.02, 200) if quick else (0.02, 1000)  # 5,000 fluid particles: our paper scene has 3,120
     env = dict(os.environ, OMP_NUM_THREADS="1")
     try:
