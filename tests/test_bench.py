@@ -201,7 +201,7 @@ def test_suites_are_what_the_issue_asks():
     assert full.dem_grid and full.shear_grid and full.peer
 
 
-# ---- the quick suite, once -------------------------------------------------------------------------
+# ---- the quick suite, once (the slow tier: ~4-8 min on 2 cores) -------------------------------------
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     from hybridgran.cli import main
@@ -218,6 +218,8 @@ def _no_nan(text):
     return json.loads(text, parse_constant=reject)
 
 
+@pytest.mark.slow
+@pytest.mark.bench
 def test_quick_suite_runs_and_writes_bench_json(quick):
     rc, out = quick
     data = _no_nan((out / "bench.json").read_text())
@@ -230,6 +232,8 @@ def test_quick_suite_runs_and_writes_bench_json(quick):
     assert data["metadata"]["versions"]["numba"] and data["metadata"]["date"]
 
 
+@pytest.mark.slow
+@pytest.mark.bench
 def test_quick_rows_schema(quick):
     _, out = quick
     data = json.loads((out / "bench.json").read_text())
@@ -250,6 +254,8 @@ def test_quick_rows_schema(quick):
                 assert math.isfinite(value) and value >= 0
 
 
+@pytest.mark.slow
+@pytest.mark.bench
 def test_quick_reference_repeats(quick):
     _, out = quick
     data = json.loads((out / "bench.json").read_text())
@@ -266,6 +272,8 @@ def test_quick_reference_repeats(quick):
     assert "repeated" in (out / "README_table.md").read_text()
 
 
+@pytest.mark.slow
+@pytest.mark.bench
 def test_quick_sections_content(quick):
     _, out = quick
     data = json.loads((out / "bench.json").read_text())
@@ -310,6 +318,8 @@ def test_quick_sections_content(quick):
         assert r["measured"] or r["reason"]
 
 
+@pytest.mark.slow
+@pytest.mark.bench
 def test_quick_tables_and_figures(quick):
     _, out = quick
     header = (out / "runs.csv").read_text().splitlines()[0].split(",")

@@ -3,7 +3,8 @@ and one quick collapse per engine on a small scene (the paper bed at half scale,
 1,750 grains; ~1-2 min per engine on 2 cores) whose outputs several tests share.
 
 Engine tests carry ``@pytest.mark.lammps`` / ``@pytest.mark.liggghts``: tests/conftest.py skips them
-with the reason when the engine is absent, and fails them when CI is set.
+with the reason when the engine is absent, and fails them when CI is set. The quick collapses are in
+the slow tier (``-m slow``).
 """
 import math
 import re
@@ -249,11 +250,13 @@ def _check_collapse(out, summary, engine):
     np.testing.assert_allclose(times[:len(steps)], np.array(steps) * summary["dt_s"], rtol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.lammps
 def test_lammps_quick_collapse(lammps_run):
     _check_collapse(*lammps_run, "lammps")
 
 
+@pytest.mark.slow
 @pytest.mark.liggghts
 def test_liggghts_quick_collapse(liggghts_run):
     out, summary = liggghts_run
@@ -267,6 +270,7 @@ def test_liggghts_quick_collapse(liggghts_run):
     assert abs(summary["deck_parameters"]["rest_liggghts"] - e) < 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.lammps
 @pytest.mark.liggghts
 def test_lammps_and_liggghts_agree(lammps_run, liggghts_run):
