@@ -192,9 +192,9 @@ def measure_skips(ctx, tolerance):
     rows.append(_not_measurable("dem_contacts_in_cell_only", "lammps",
                                 "not implemented: lammps_inputs/shear_cell.in dumps every contact (compute "
                                 "pair/local over all); the post-processor weights contacts by the cell itself"))
-    from hybridgran.engines.lammps import lammps_available
+    from hybridgran import engines
 
-    if s.dem_grid and lammps_available():
+    if s.dem_grid and engines.get("lammps").available():
         d, dt = s.dem_default
         dem = {"dem.grain_diameter_m": d, "dem.dt_factor": dt}
         out_dt = s.dem_settings.get("dem.output_interval_s", 0.01)

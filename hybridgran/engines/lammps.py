@@ -44,11 +44,6 @@ class Lammps(Engine):
 ENGINE = Lammps()
 
 
-def lammps_available():
-    """Kept for hybridgran.bench.skips; elsewhere ``hybridgran.engines.get('lammps').available()``."""
-    return ENGINE.available()
-
-
 def _preload_mpich():
     """The wheel's liblammps needs libmpi.so.12, which mpich puts outside its RPATH; preload it."""
     candidates = []
