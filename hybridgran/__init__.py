@@ -9,13 +9,12 @@ __version__ = "0.1.0"
 from hybridgran.errors import EngineError, HybridgranError, InputError, InstabilityError
 
 _LAZY = {  # name -> module that defines it
-    "calibrate": "hybridgran.api", "crosscheck": "hybridgran.api", "run": "hybridgran.api",
+    "calibrate": "hybridgran.api", "collapse": "hybridgran.api", "crosscheck": "hybridgran.api",
+    "report": "hybridgran.api", "run": "hybridgran.api",
     "CalibrationResult": "hybridgran.api", "CollapseResult": "hybridgran.api", "Profiles": "hybridgran.api",
     "Particles": "hybridgran.api",
     "Law": "hybridgran.constitutive.lawfile", "load_scene": "hybridgran.config.scene",
 }
-# subpackages that are also verbs of the API: calling them runs hybridgran.api.collapse / .report
-_CALLABLE_PACKAGES = ("collapse", "report")
 
 __all__ = ["__version__", "HybridgranError", "InputError", "EngineError", "InstabilityError", "calibrate", "collapse",
            "crosscheck", "report", "run", "CalibrationResult", "CollapseResult", "Profiles", "Particles", "Law",
@@ -25,8 +24,6 @@ __all__ = ["__version__", "HybridgranError", "InputError", "EngineError", "Insta
 def __getattr__(name):
     import importlib
 
-    if name in _CALLABLE_PACKAGES:
-        return importlib.import_module(f"hybridgran.{name}")
     if name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name]), name)
         globals()[name] = value

@@ -5,14 +5,9 @@ and ``hg.run`` do what the subcommands of the same names do, write the same file
 same one-line errors (:class:`~hybridgran.errors.InputError` naming the argument). Units are SI
 throughout (m, s, kg, Pa). This module imports only numpy: the solvers and engines load when a
 function runs.
-
-``hybridgran.collapse`` and ``hybridgran.report`` are also subpackages; :func:`callable_package`
-makes calling them run :func:`collapse` and :func:`report`, whichever was imported first.
 """
 import os
-import sys
 import tempfile
-import types
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -324,7 +319,7 @@ def report(runs, out="report"):
     -------
     Path of report.html.
     """
-    from hybridgran.report.html import build_report
+    from hybridgran.reporting.html import build_report
 
     out = _folder_arg("out", out)
     items = [runs] if isinstance(runs, (CollapseResult, *PATH_TYPES)) else runs
@@ -357,21 +352,3 @@ def run(out="hybridgran_run", scene="one-sided", engine="lammps"):
     if isinstance(scene, str):
         load_scene(scene)  # a misspelt scene fails now, not after the calibration
     return run_pipeline(out, scene=scene, engine=_engine_arg(engine))
-
-
-# ---- the subpackages that share a verb's name -----------------------------------------------------
-VERBS = {"hybridgran.collapse": collapse, "hybridgran.report": report}
-
-
-class CallablePackage(types.ModuleType):
-    """A subpackage named like a verb of this API: calling it runs the verb (``hg.report(...)``)."""
-
-    def __call__(self, *args, **kwargs):
-        return VERBS[self.__name__](*args, **kwargs)
-
-
-def callable_package(name):
-    """Make the (sub)package ``name`` callable as its verb; it keeps its modules and attributes."""
-    module = sys.modules[name]
-    module.__class__ = CallablePackage
-    module.__wrapped__ = VERBS[name]  # inspect.signature and help show the verb's

@@ -18,7 +18,7 @@ def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     """Run the four stages; return the path of report.html."""
     from hybridgran.dem.collapse import resolve_scene, run_crosscheck
     from hybridgran.constitutive.lawfile import Law
-    from hybridgran.report.html import build_report
+    from hybridgran.reporting.html import build_report
     from hybridgran.dem.shearcell import calibrate
     from hybridgran.sph import run_collapse
 

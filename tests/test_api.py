@@ -104,14 +104,14 @@ def test_packaged_default_law_loads():
     assert a.shape == (1, 6) and np.all(np.isfinite(a))
 
 
-def test_verbs_stay_callable_beside_their_subpackages():
+def test_verbs_stay_callable_when_every_subpackage_is_imported():
     import inspect
 
-    import hybridgran.collapse.output  # binds the subpackage to hg.collapse
-    import hybridgran.report
+    import hybridgran.column.output  # a subpackage named like a verb would rebind hg.<verb> on import
+    import hybridgran.reporting
 
-    assert callable(hg.collapse) and callable(hg.report)
-    assert hybridgran.report.build_report.__module__ == "hybridgran.report.html"
+    assert callable(hg.collapse) and callable(hg.report) and hg.collapse is hybridgran.api.collapse
+    assert hybridgran.reporting.build_report.__module__ == "hybridgran.reporting.html"
     assert "overrides" in inspect.signature(hg.collapse).parameters
     assert hg.InstabilityError is hybridgran.errors.InstabilityError and issubclass(hg.EngineError, hg.HybridgranError)
 

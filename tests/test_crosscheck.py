@@ -129,7 +129,7 @@ def test_every_deck_variable_is_declared_in_the_deck(engine):
     ([], (0.0, 0.04)),                     # nothing removed: under the column only
 ])
 def test_floor_span_by_hand(removed, expected):
-    from hybridgran.collapse.geometry import floor_span
+    from hybridgran.column.geometry import floor_span
 
     assert floor_span(0.04, 0.2, removed) == pytest.approx(expected)
     assert floor_span(0.04, 0.01, ["right"]) == pytest.approx((0.0, 0.04))  # never shorter than the column

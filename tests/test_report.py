@@ -1,4 +1,4 @@
-"""The comparison report (hybridgran.report.html), the profile difference and the published scalings.
+"""The comparison report (hybridgran.reporting.html), the profile difference and the published scalings.
 
 Run directories are built by hand in tmp_path: an "sph", a "lammps" and a "liggghts" run of the same
 one-sided column (80 mm x 60 mm) relaxing to a 25-degree wedge, each with its own output times and a
@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 from hybridgran import cli
-from hybridgran.report import html as report
+from hybridgran.reporting import html as report
 from hybridgran.errors import InputError
-from hybridgran.collapse.experiments import (PAPER_ANGLE_OF_REPOSE_DEG, final_height_scaling, runout_scaling)
+from hybridgran.column.experiments import (PAPER_ANGLE_OF_REPOSE_DEG, final_height_scaling, runout_scaling)
 from hybridgran.cli.report import add_cli
-from hybridgran.report.html import build_report, load_run, profile_difference, report_warnings
+from hybridgran.reporting.html import build_report, load_run, profile_difference, report_warnings
 
 W0, H0 = 0.08, 0.06  # one-sided column: L0 = W0, a = 0.75
 
@@ -242,7 +242,7 @@ def test_report_numbers(runs, built):
 def test_mixed_sidedness_is_warned_and_uses_half_width(tmp_path):
     one = make_run(tmp_path, "one", "sph", [0.0, 0.1, 0.2], 0.16, 0.05, 1.23e-3)
     geometry = {"kind": "two-sided", "origin_x_m": 0.04, "direction": 1, "initial_width_m": 0.02,
-                "initial_height_m": H0, "bin_width_m": 2e-3}  # as hybridgran.collapse.output writes it
+                "initial_height_m": H0, "bin_width_m": 2e-3}  # as hybridgran.column.output writes it
     two = make_run(tmp_path, "two", "lammps", [0.0, 0.1, 0.2], 0.09, 0.05, 2e-3, scene="my_bed.toml",
                    extra={"grain_diameter_m": 2e-3, "geometry": geometry}, width=0.02, n_maps=0)
     path = build_report([one, two], tmp_path / "out")
@@ -326,7 +326,7 @@ def test_missing_directory(tmp_path):
 
 
 def test_cli_passes_dirs_and_prints_the_report_path(runs, tmp_path, capsys, monkeypatch):
-    import hybridgran.report
+    import hybridgran.reporting
 
     assert cli.report in cli.COMMANDS
     calls = []
@@ -335,7 +335,7 @@ def test_cli_passes_dirs_and_prints_the_report_path(runs, tmp_path, capsys, monk
         calls.append((run_dirs, out_dir))
         return out_dir / "report.html"
 
-    monkeypatch.setattr(hybridgran.report, "build_report", fake_build)
+    monkeypatch.setattr(hybridgran.reporting, "build_report", fake_build)
     parser = argparse.ArgumentParser()
     add_cli(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["report", *map(str, runs[:2]), "--out", str(tmp_path / "r")])

@@ -1,4 +1,4 @@
-"""The engine-neutral collapse outputs (hybridgran.collapse.output) on hand-built particle sets,
+"""The engine-neutral collapse outputs (hybridgran.column.output) on hand-built particle sets,
 and the ``collapse`` subcommand's front door."""
 import argparse
 import json
@@ -8,8 +8,8 @@ import pytest
 
 from hybridgran.io.runfolder import SUMMARY_SCHEMA
 
-from hybridgran.collapse.geometry import CollapseGeometry
-from hybridgran.collapse.output import (PACKING_RANGE, CollapseRecorder,
+from hybridgran.column.geometry import CollapseGeometry
+from hybridgran.column.output import (PACKING_RANGE, CollapseRecorder,
                                         half_profiles, surface_profile)
 from hybridgran.errors import InputError
 from hybridgran.io.files import read_csv

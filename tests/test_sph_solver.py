@@ -150,7 +150,7 @@ def test_resume_from_checkpoint_reaches_the_same_deposit(one_sided, tmp_path):
 
 
 def test_two_sided_collapse_is_symmetric(tmp_path):
-    from hybridgran.collapse.output import half_profiles
+    from hybridgran.column.output import half_profiles
     from hybridgran.io.files import read_json
 
     sc = load_scene("two-sided", {"physics.dimension": 2, "sph.spacing_m": 0.005, "sph.t_end_s": 0.3, "output.figures": False,
@@ -163,7 +163,7 @@ def test_two_sided_collapse_is_symmetric(tmp_path):
     import meshio
 
     g = s["geometry"]
-    from hybridgran.collapse.geometry import CollapseGeometry
+    from hybridgran.column.geometry import CollapseGeometry
 
     geom = CollapseGeometry(**g)
     for frame in sorted((tmp_path / "frames").glob("*.vtu"))[::5]:

@@ -40,7 +40,7 @@ def run_all(out, scenes, engines, *, preset="full", overrides=None, nprocs=1, sp
                 f"{s['n_steps']} steps, {s['wall_time_s']:.0f} s; runout {s['runout_m'] * 1e3:.1f} mm, "
                 f"final height {s['final_height_m'] * 1e3:.1f} mm, angle {s['angle_of_repose_deg']:.1f} deg")
     write_json(out / "dem_full.json", {"preset": preset, "overrides": overrides or {}, "runs": rows})
-    from hybridgran.report.html import build_report
+    from hybridgran.reporting.html import build_report
 
     path = build_report(dirs, out / "report")
     log(str(path))

@@ -3,7 +3,7 @@
 The coarse-grained DEM (scaled-up grains, the materials file's density, contacts and size spread)
 is a fair stand-in for the 200 um beads once the deposit no longer depends on the grain size. This
 script runs the scene at each diameter, then compares the final profiles h(x)/H0 against x/L0:
-successive L2 differences over the deposit (``hybridgran.report.html.profile_difference``, normalised by
+successive L2 differences over the deposit (``hybridgran.reporting.html.profile_difference``, normalised by
 H0), and runout, final height and angle of repose against the number of grains in the column height.
 Every line and figure states the grain size and the grain count.
 
@@ -25,7 +25,7 @@ import numpy as np
 
 from hybridgran.dem.collapse import run_crosscheck
 from hybridgran.io.files import read_csv, write_csv, write_json
-from hybridgran.report.html import profile_difference
+from hybridgran.reporting.html import profile_difference
 
 DEFAULT_DIAMETERS = (2.0e-3, 1.5e-3, 1.0e-3)
 # smoke: a 16 x 12 mm column of 2.5 and 2 mm grains (about 60 grains), for the test suite

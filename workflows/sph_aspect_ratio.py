@@ -1,5 +1,5 @@
 """Runout and final height of the SPH collapse against the aspect ratio a = H0/L0, in the channels
-of the published quasi-2-D column-collapse experiments (hybridgran.collapse.experiments says what of each
+of the published quasi-2-D column-collapse experiments (hybridgran.column.experiments says what of each
 source was confirmed, and where it was read).
 
 One-sided collapse (the right wall removed) at a = 0.5, 1, 2, 3 with H0 fixed at 60 mm (about the
@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.collapse.experiments import (BALMFORTH_KERSWELL_2005, CHANNELS, LAJEUNESSE_2005_FINAL_HEIGHT,
+from hybridgran.column.experiments import (BALMFORTH_KERSWELL_2005, CHANNELS, LAJEUNESSE_2005_FINAL_HEIGHT,
                                     LAJEUNESSE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT, LUBE_2005_RUNOUT,
                                     PAPER_CHANNEL_WIDTH_M)
 
@@ -49,7 +49,7 @@ CURVES = (("lube2005", LUBE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT),
 
 
 def lube_runout(a):
-    """(L∞ − L0)/L0 of Lube et al. 2005 (hybridgran.collapse.experiments)."""
+    """(L∞ − L0)/L0 of Lube et al. 2005 (hybridgran.column.experiments)."""
     return LUBE_2005_RUNOUT(a)
 
 
@@ -67,7 +67,7 @@ def scene_overrides(a, series, spacing, t_end, extra=None):
 
 def runout_change(run_dir, h0, window_s=0.1):
     """How far the front moved over the last ``window_s`` of the run (m), from profiles.csv."""
-    from hybridgran.collapse.deposit import runout
+    from hybridgran.column.deposit import runout
     from hybridgran.io.files import read_csv
 
     prof = read_csv(Path(run_dir) / "profiles.csv")
@@ -200,7 +200,7 @@ def markdown(rows, exponents, command, code):
              "One-sided collapse, H0 = 60 mm, L0 = H0/a, SPH (" + ", ".join(sorted({f"{r['dimension']}-D" for r in rows}))
              + "), embedded default law. (L∞ − L0)/L0 and "
              "H∞/L0 with the relative error (SPH/fit − 1) against each fit; * = fit quoted via a secondary "
-             "source, not confirmed (see `hybridgran/collapse/experiments.py`). At a = 2 Lube et al.'s fit is in its "
+             "source, not confirmed (see `hybridgran/column/experiments.py`). At a = 2 Lube et al.'s fit is in its "
              "transition (1.8–2.8): the error against the other branch, 1.9 a^(2/3), is in brackets.\n",
              "| series | a | spacing (mm) | (L∞−L0)/L0 | Lube | err | Lajeunesse* | err | H∞/L0 | Lube* | err | "
              "Lajeunesse* | err | angle (°) | at rest (t, s) | front moved in last 0.1 s (mm) |",

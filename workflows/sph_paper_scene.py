@@ -1,7 +1,7 @@
 """Targets of the SPH collapse on the paper's own bed: the built-in one-sided scene (80 x 59 mm,
 5 mm deep, 65 x 48 x 3 = 9,360 particles, quasi-3-D) run as a user runs it, and its numbers set
 against the targets: wall time to rest on 2 cores (<= 60 s), particle-steps per second, the angle
-of repose against the paper's 25 deg, the runout against Lube et al. 2005 (hybridgran.collapse.experiments),
+of repose against the paper's 25 deg, the runout against Lube et al. 2005 (hybridgran.column.experiments),
 and whether and when the deposit came to rest (kinetic energy below 1e-4 of the potential energy
 released, energy.csv).
 
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.collapse.deposit import AT_REST_ENERGY_RATIO
-from hybridgran.collapse.experiments import LUBE_2005_RUNOUT
+from hybridgran.column.deposit import AT_REST_ENERGY_RATIO
+from hybridgran.column.experiments import LUBE_2005_RUNOUT
 from hybridgran.io.figures import pyplot, save_png
 from hybridgran.io.files import atomic_path, read_csv, write_json
 from hybridgran.config.scene import load_scene

@@ -7,13 +7,13 @@ front door; a hang or a hard crash of one case cannot take the benchmark down (e
 timeout); and the Numba thread count of a case is set by its environment.
 
 Errors of a run against a reference (same scene, other resolution or engine; the deposit
-measures of :mod:`hybridgran.collapse.deposit`):
+measures of :mod:`hybridgran.column.deposit`):
 
 * ``err_runout_rel = |R - R_ref| / R_ref`` (runout, m),
 * ``err_height_rel = |H_f - H_f,ref| / H_f,ref`` (final height, m),
 * ``err_angle_deg = |theta - theta_ref|`` (angle of repose, deg),
 * ``err_profile_l2``: L2 difference of the final free-surface profiles over the deposit, normalised by
-  the initial height H0 (:func:`hybridgran.report.html.profile_difference`).
+  the initial height H0 (:func:`hybridgran.reporting.html.profile_difference`).
 
 A number that cannot be computed is ``None`` and its reason is given in ``reasons`` (never NaN).
 """
@@ -257,11 +257,11 @@ def non_finite_outputs(out_dir):
 
 def profile_l2(x, h, x_ref, h_ref, h0):
     """L2 profile difference normalised by H0 through the report's definition (one definition for the
-    report and the benchmark). None and a reason when hybridgran.report.html does not provide it yet."""
+    report and the benchmark). None and a reason when hybridgran.reporting.html does not provide it yet."""
     try:
-        from hybridgran.report.html import profile_difference
+        from hybridgran.reporting.html import profile_difference
     except ImportError as exc:
-        return None, f"hybridgran.report.html.profile_difference unavailable ({exc})"
+        return None, f"hybridgran.reporting.html.profile_difference unavailable ({exc})"
     value = profile_difference(np.asarray(x), np.asarray(h), np.asarray(x_ref), np.asarray(h_ref), h0)
     value = float(value)
     return (value, "") if math.isfinite(value) else (None, "profile difference is not finite")

@@ -1,7 +1,7 @@
 """``hybridgran report``: compare collapse runs (SPH, LAMMPS, LIGGGHTS) in one HTML report."""
 from pathlib import Path
 
-from hybridgran import report
+from hybridgran import reporting
 
 
 def add_cli(sub):
@@ -17,6 +17,6 @@ def add_cli(sub):
 
 
 def handler(args):
-    path = report.build_report(args.run_dirs, args.out)
+    path = reporting.build_report(args.run_dirs, args.out)
     print(path)
     return 0

@@ -1,5 +1,5 @@
 """Direct-DEM cross-check of the collapse: the SPH scene reproduced grain by grain in LAMMPS or
-LIGGGHTS, written in the SPH collapse's formats by :mod:`hybridgran.collapse.output`.
+LIGGGHTS, written in the SPH collapse's formats by :mod:`hybridgran.column.output`.
 
 Grain scale. 200 um beads in the 80 x 59 x 5 mm bed are about 3.4 million grains; the cross-check
 uses scaled-up grains (``[dem] grain_diameter_m``) with the materials file's density, contact
@@ -38,9 +38,9 @@ from pathlib import Path
 import numpy as np
 
 from hybridgran import __version__, engines
-from hybridgran.collapse import geometry
-from hybridgran.collapse.geometry import CollapseGeometry
-from hybridgran.collapse.output import PACKING_RANGE, CollapseRecorder
+from hybridgran.column import geometry
+from hybridgran.column.geometry import CollapseGeometry
+from hybridgran.column.output import PACKING_RANGE, CollapseRecorder
 from hybridgran.config.materials import Materials, load_materials
 from hybridgran.config.scene import Scene, load_scene
 from hybridgran.dem.packing import (
@@ -226,7 +226,7 @@ def _columns(path):
 
 def measured_initial_height(geometry, settled):
     """H0 of the settled, levelled bed: the median free-surface height over the column's bins."""
-    from hybridgran.collapse.deposit import free_surface_profile
+    from hybridgran.column.deposit import free_surface_profile
 
     x = geometry.distance(settled["x"])
     top = settled["z"] + settled["radius"]
@@ -239,7 +239,7 @@ def front_position(geometry, cols, fraction):
     """x (from the wall or centre line) where the final profile first falls below ``fraction`` * H0:
     ``runout_m`` is this at 2 %, which is below one grain for H0/d < 50 (any grain then extends the
     front); 10 % is the grain-size-robust front the convergence study also reports."""
-    from hybridgran.collapse.deposit import free_surface_profile
+    from hybridgran.column.deposit import free_surface_profile
 
     xc, h = free_surface_profile(geometry.distance(cols["x"]), cols["z"] + cols["radius"], geometry.bin_width_m)
     low = np.nonzero(h < fraction * geometry.initial_height_m)[0]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.collapse.output import PACKING_COLORMAP, PACKING_RANGE
+from hybridgran.column.output import PACKING_COLORMAP, PACKING_RANGE
 from hybridgran.io.figures import save_png, stacked_panels
 from hybridgran.io.files import atomic_path
 

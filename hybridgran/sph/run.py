@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.collapse.deposit import is_at_rest
-from hybridgran.collapse.output import CollapseRecorder
+from hybridgran.column.deposit import is_at_rest
+from hybridgran.column.output import CollapseRecorder
 from hybridgran.errors import InputError, InstabilityError
 from hybridgran.io.console import progress_wanted
 from hybridgran.io.files import atomic_path

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from hybridgran.collapse.geometry import CollapseGeometry, floor_span
+from hybridgran.column.geometry import CollapseGeometry, floor_span
 from hybridgran.config.materials import load_materials
 from hybridgran.constitutive.lawfile import Law
 from hybridgran.sph.kernels.constitutive import Kinetic, QuasiStatic, elastic_moduli_table

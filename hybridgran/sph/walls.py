@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from hybridgran.collapse.geometry import floor_span
+from hybridgran.column.geometry import floor_span
 from hybridgran.sph.kernels.equations2d import FLOOR, LEFT, RIGHT
 
 WALL_NAMES = {"floor": FLOOR, "left": LEFT, "right": RIGHT}

@@ -370,7 +370,7 @@ def accelerations_3d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_
             pf += f2 * (wid == 0)
             pl += f0 * (wid == 1)
             pr -= f0 * (wid == 2)
-            pd += f1 * ((img == 1) - (img == 2))
+            pd += f1 * (int(img == 1) - int(img == 2))  # int(): plain Python cannot subtract bools
         acc[i, 0] = a0
         acc[i, 1] = a1
         acc[i, 2] = a2

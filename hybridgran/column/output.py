@@ -1,6 +1,6 @@
 """Outputs of a collapse run, engine-neutral: the SPH solver and the DEM cross-check both hand it
 particle positions (and whatever per-particle fields they have) at each output time, and it writes
-the same files by the same definitions (:mod:`hybridgran.collapse.deposit`):
+the same files by the same definitions (:mod:`hybridgran.column.deposit`):
 
 * ``profiles.csv``  time_s, x_m, height_m: the free-surface profile h(x) at each output time, x
   from the wall that stays (one-sided) or from the centre line (two-sided: both halves folded onto
@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.collapse.geometry import CollapseGeometry
-from hybridgran.collapse.deposit import free_surface_profile, measure_deposit
+from hybridgran.column.geometry import CollapseGeometry
+from hybridgran.column.deposit import free_surface_profile, measure_deposit
 from hybridgran.io.figures import pyplot, render, save_png, stacked_panels
 from hybridgran.io.files import atomic_path, write_csv, write_json
 

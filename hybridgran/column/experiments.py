@@ -1,6 +1,6 @@
 """Published granular column-collapse results the collapse runs are compared against.
 
-Geometry and symbols (as :mod:`hybridgran.collapse.deposit` measures them): a column of height H0 and length L0 along the
+Geometry and symbols (as :mod:`hybridgran.column.deposit` measures them): a column of height H0 and length L0 along the
 channel is released onto a horizontal floor; a = H0/L0. One-sided collapse (a gate lifted at one
 end, the column backed by a fixed wall): L0 is the column width and L∞ the final runout measured
 from the fixed wall. Two-sided collapse: by symmetry the centre line plays the part of the back

@@ -9,7 +9,7 @@ published experiments and the paper's 25°, and each run's provenance. ``OUT/rep
 self-contained (images as base64 data URIs); the figures and ``report.json`` (the numbers) lie
 beside it.
 
-Sidedness and L0 follow the shared writer (:mod:`hybridgran.collapse.output`): ``initial_width_m``
+Sidedness and L0 follow the shared writer (:mod:`hybridgran.column.output`): ``initial_width_m``
 is L0, the column width (one-sided) or half-width (two-sided), and ``geometry.kind`` says
 "one-sided", "two-sided" or "static". Without ``geometry``, a ``sides`` field or the scene name
 ("one-sided"/"two-sided") decides; failing all, one-sided is assumed and the report says so. A
@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from hybridgran import __version__
-from hybridgran.collapse.deposit import RUNOUT_HEIGHT_FRACTION
+from hybridgran.column.deposit import RUNOUT_HEIGHT_FRACTION
 from hybridgran.errors import InputError
-from hybridgran.collapse.experiments import (BALMFORTH_KERSWELL_2005, LAJEUNESSE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT,
+from hybridgran.column.experiments import (BALMFORTH_KERSWELL_2005, LAJEUNESSE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT,
                                     LUBE_2005_RUNOUT, PAPER_ANGLE_OF_REPOSE_DEG, PAPER_ANGLE_SOURCE,
                                     final_height_scaling, runout_scaling)
 from hybridgran.io.figures import pyplot, save_png
@@ -49,7 +49,7 @@ def profile_difference(x_a, h_a, x_b, h_b, h0):
 
     G is the union of both profiles' x points, limited to the deposit: from the smallest x to the
     end of the longer contiguous deposit, i.e. the last point before a profile first falls below
-    2 % of H0 scanning outward (the runout rule of ``hybridgran.collapse.deposit``; grains scattered beyond
+    2 % of H0 scanning outward (the runout rule of ``hybridgran.column.deposit``; grains scattered beyond
     the front do not widen G). Each profile is linearly interpolated onto G; beyond its last point
     h = 0 (no material), before its first point h is held at its first value.
 

@@ -1,0 +1,1 @@
+"""The granular column collapse, engine-neutral: geometry, deposit measures, outputs, published experiments."""
