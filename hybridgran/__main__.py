@@ -1,4 +1,5 @@
 """``python -m hybridgran``: the command line."""
+
 import sys
 
 from hybridgran.cli import main

@@ -6,6 +6,7 @@ same one-line errors (:class:`~hybridgran.errors.InputError` naming the argument
 throughout (m, s, kg, Pa). This module imports only numpy: the solvers and engines load when a
 function runs.
 """
+
 import os
 import tempfile
 from dataclasses import dataclass
@@ -28,6 +29,7 @@ class Profiles:
     that stays (one-sided) or from the centre line (two-sided). :attr:`times` lists the output times,
     :meth:`at` gives one profile, :attr:`final` the last.
     """
+
     time_s: np.ndarray
     x_m: np.ndarray
     height_m: np.ndarray
@@ -71,6 +73,7 @@ class Particles:
     positions (N, dim) m as (x, z) in 2-D or (x, y, z) in 3-D, z up from the floor; velocities
     (N, dim) m/s; packing_fraction (N,); mass (N,) kg (2-D: over the channel depth).
     """
+
     time_s: float
     positions: np.ndarray
     velocities: np.ndarray
@@ -86,6 +89,7 @@ class CollapseResult:
     """A collapse run (SPH or DEM): ``summary`` (summary.json as a dict), ``profiles``
     (:class:`Profiles`), ``particles`` (:class:`Particles`; None for a DEM cross-check) and ``path``
     (the output folder; None when the run went to a temporary folder, now removed)."""
+
     summary: dict
     profiles: Profiles
     particles: Particles = None
@@ -96,8 +100,12 @@ class CollapseResult:
         from hybridgran.io.files import read_json
 
         folder = Path(folder)
-        return cls(read_json(folder / "summary.json"), Profiles.read(folder / "profiles.csv"), particles,
-                   folder if keep_path else None)
+        return cls(
+            read_json(folder / "summary.json"),
+            Profiles.read(folder / "profiles.csv"),
+            particles,
+            folder if keep_path else None,
+        )
 
     def write(self, folder):
         """Write summary.json and profiles.csv into ``folder`` (a run folder :func:`report` reads); return it."""
@@ -114,6 +122,7 @@ class CalibrationResult:
     """A shear-cell calibration: ``law`` (:class:`~hybridgran.constitutive.lawfile.Law`), ``states``
     (states.csv as {column: array}: strains, stresses in Pa, bulk density in kg/m^3, A1..A6 per
     state), ``summary`` (summary.json as a dict) and ``path`` (the output folder)."""
+
     law: object
     states: dict
     summary: dict
@@ -133,16 +142,19 @@ def _scene_arg(scene):
         return scene
     if isinstance(scene, PATH_TYPES):
         return os.fspath(scene)
-    raise InputError(f"scene: expected a built-in scene name ({', '.join(builtin_scenes())}), a scene TOML path "
-                     f"or a Scene from hybridgran.load_scene, got {_kind(scene)}")
+    raise InputError(
+        f"scene: expected a built-in scene name ({', '.join(builtin_scenes())}), a scene TOML path "
+        f"or a Scene from hybridgran.load_scene, got {_kind(scene)}"
+    )
 
 
 def _overrides_arg(overrides):
     if overrides is None:
         return {}
     if not isinstance(overrides, dict):
-        raise InputError(f"overrides: expected a dict {{'section.key': value}}, e.g. {{'sph.t_end_s': 0.05}}, "
-                         f"got {_kind(overrides)}")
+        raise InputError(
+            f"overrides: expected a dict {{'section.key': value}}, e.g. {{'sph.t_end_s': 0.05}}, got {_kind(overrides)}"
+        )
     return dict(overrides)
 
 
@@ -162,8 +174,9 @@ def _law_arg(law):
 
     if law is None or isinstance(law, (Law, *PATH_TYPES)):
         return law
-    raise InputError(f"law: expected a law JSON path, a hybridgran.Law or None (the packaged default law), "
-                     f"got {_kind(law)}")
+    raise InputError(
+        f"law: expected a law JSON path, a hybridgran.Law or None (the packaged default law), got {_kind(law)}"
+    )
 
 
 def _materials_arg(materials):
@@ -173,8 +186,10 @@ def _materials_arg(materials):
         return materials
     if materials is None or isinstance(materials, PATH_TYPES):
         return load_materials(materials)
-    raise InputError(f"materials: expected a materials TOML path, a Materials or None (the packaged glass "
-                     f"beads), got {_kind(materials)}")
+    raise InputError(
+        f"materials: expected a materials TOML path, a Materials or None (the packaged glass "
+        f"beads), got {_kind(materials)}"
+    )
 
 
 def _count_arg(name, value):
@@ -198,8 +213,16 @@ def _engine_arg(engine):
 
 
 # ---- the commands -------------------------------------------------------------------------------
-def calibrate(preset="quick", packings=SHEAR_PACKINGS, out="calibration", materials=None, seed=12345, jobs=2,
-              ranks=1, progress=False):
+def calibrate(
+    preset="quick",
+    packings=SHEAR_PACKINGS,
+    out="calibration",
+    materials=None,
+    seed=12345,
+    jobs=2,
+    ranks=1,
+    progress=False,
+):
     """Run the DEM shear cell (LAMMPS) for each initial packing and fit the A1..A6 law (``hybridgran calibrate``).
 
     Parameters
@@ -229,11 +252,19 @@ def calibrate(preset="quick", packings=SHEAR_PACKINGS, out="calibration", materi
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise InputError(f"seed: expected a whole number, got {_kind(seed)}")
     out = _folder_arg("out", out)
-    summary = run_calibration(preset, tuple(p.strip() for p in packings if p.strip()), out,
-                              materials=_materials_arg(materials), seed=int(seed), jobs=_count_arg("jobs", jobs),
-                              nprocs=_count_arg("ranks", ranks), progress=progress)
-    return CalibrationResult(Law.load(summary["law"]), read_csv(out / "states.csv"), read_json(out / "summary.json"),
-                             out)
+    summary = run_calibration(
+        preset,
+        tuple(p.strip() for p in packings if p.strip()),
+        out,
+        materials=_materials_arg(materials),
+        seed=int(seed),
+        jobs=_count_arg("jobs", jobs),
+        nprocs=_count_arg("ranks", ranks),
+        progress=progress,
+    )
+    return CalibrationResult(
+        Law.load(summary["law"]), read_csv(out / "states.csv"), read_json(out / "summary.json"), out
+    )
 
 
 def collapse(scene="one-sided", law=None, overrides=None, out=None, materials=None, resume=False, progress=False):
@@ -273,13 +304,15 @@ def collapse(scene="one-sided", law=None, overrides=None, out=None, materials=No
             run_collapse(scene, law=law, materials=materials, out_dir=Path(tmp), progress=progress, final_state=final)
             return CollapseResult.read(tmp, Particles(**final), keep_path=False)
     out = _folder_arg("out", out)
-    run_collapse(scene, law=law, materials=materials, out_dir=out, resume=bool(resume), progress=progress,
-                 final_state=final)
+    run_collapse(
+        scene, law=law, materials=materials, out_dir=out, resume=bool(resume), progress=progress, final_state=final
+    )
     return CollapseResult.read(out, Particles(**final))
 
 
-def crosscheck(engine="lammps", scene="one-sided", preset="quick", overrides=None, out="crosscheck", materials=None,
-               ranks=1):
+def crosscheck(
+    engine="lammps", scene="one-sided", preset="quick", overrides=None, out="crosscheck", materials=None, ranks=1
+):
     """Run the same collapse directly in DEM (``hybridgran crosscheck``), written in the SPH run's formats.
 
     Parameters
@@ -300,8 +333,15 @@ def crosscheck(engine="lammps", scene="one-sided", preset="quick", overrides=Non
     from hybridgran.dem.collapse import run_crosscheck
 
     out = _folder_arg("out", out)
-    run_crosscheck(_engine_arg(engine), _scene_arg(scene), preset, _overrides_arg(overrides), out,
-                   materials=_materials_arg(materials), nprocs=_count_arg("ranks", ranks))
+    run_crosscheck(
+        _engine_arg(engine),
+        _scene_arg(scene),
+        preset,
+        _overrides_arg(overrides),
+        out,
+        materials=_materials_arg(materials),
+        nprocs=_count_arg("ranks", ranks),
+    )
     return CollapseResult.read(out)
 
 
@@ -328,8 +368,11 @@ def report(runs, out="report"):
     folders = []
     for i, item in enumerate(items, start=1):
         if isinstance(item, CollapseResult):
-            folders.append(item.path if item.path is not None else
-                           item.write(out / "runs" / f"{i}-{item.summary['engine']}-{item.summary['scene']}"))
+            folders.append(
+                item.path
+                if item.path is not None
+                else item.write(out / "runs" / f"{i}-{item.summary['engine']}-{item.summary['scene']}")
+            )
         elif isinstance(item, PATH_TYPES):
             folders.append(Path(item))
         else:

@@ -13,6 +13,7 @@ running the old callee. :func:`drop_stale_cache` therefore fingerprints every so
 are built from and empties this package's cache when the fingerprint changes; it runs on import,
 before any kernel is loaded.
 """
+
 import hashlib
 import os
 from pathlib import Path

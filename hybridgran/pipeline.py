@@ -5,6 +5,7 @@ same collapse (LAMMPS) -> comparison report. Each stage writes into its own fold
 SPH and the DEM run the same bed: the scene as the cross-check's quick preset sizes it (the paper's
 bed at half size, same aspect ratio and channel), so the report compares like with like.
 """
+
 import time
 from pathlib import Path
 
@@ -16,10 +17,10 @@ def _stage(number, text):
 
 def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     """Run the four stages; return the path of report.html."""
-    from hybridgran.dem.collapse import resolve_scene, run_crosscheck
     from hybridgran.constitutive.lawfile import Law
-    from hybridgran.reporting.html import build_report
+    from hybridgran.dem.collapse import resolve_scene, run_crosscheck
     from hybridgran.dem.shearcell import calibrate
+    from hybridgran.reporting.html import build_report
     from hybridgran.sph import run_collapse
 
     out_dir = Path(out_dir)

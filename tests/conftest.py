@@ -6,6 +6,7 @@ the marker ``@pytest.mark.lammps`` / ``@pytest.mark.liggghts`` or asks for the f
 reason outside CI and FAILS when the environment variable ``CI`` is set, so CI never passes by
 silently skipping the engine tests.
 """
+
 import os
 
 import pytest

@@ -1,5 +1,6 @@
 """The Python API (hybridgran.api, ``import hybridgran as hg``): the same run as the CLI, the final
 particles, one-line InputErrors for bad arguments, a light package import."""
+
 import json
 import subprocess
 import sys
@@ -11,8 +12,13 @@ import hybridgran as hg
 from hybridgran.cli import main
 
 # a 2-D one-sided bed of 16 x 12 particles for 0.02 s: a few seconds once the kernels are compiled
-TINY = {"physics.dimension": 2, "sph.spacing_m": 0.005, "sph.t_end_s": 0.02, "output.vtu": False,
-        "output.figures": False}
+TINY = {
+    "physics.dimension": 2,
+    "sph.spacing_m": 0.005,
+    "sph.t_end_s": 0.02,
+    "output.vtu": False,
+    "output.figures": False,
+}
 TIMINGS = ("wall_time_s", "stepping_wall_time_s", "particle_steps_per_s", "awake_particle_steps_per_s")
 
 
@@ -52,7 +58,7 @@ def test_final_particles_conserve_count_and_mass(runs):
     assert p.time_s == pytest.approx(temporary.summary["t_end_s"])
     scene = hg.load_scene("one-sided", TINY)
     materials = temporary.summary["materials"]
-    lattice_mass = n * scene.physics["initial_packing"] * materials["density_kgm3"] * scene.spacing_m ** 2 * scene.depth_m
+    lattice_mass = n * scene.physics["initial_packing"] * materials["density_kgm3"] * scene.spacing_m**2 * scene.depth_m
     assert p.mass.sum() == pytest.approx(lattice_mass, rel=1e-12)
     assert 0.45 < np.median(p.packing_fraction) < 0.7 and np.all(p.positions[:, 1] > 0)
     np.testing.assert_array_equal(kept.particles.positions, p.positions)
@@ -61,7 +67,9 @@ def test_final_particles_conserve_count_and_mass(runs):
 def test_scene_object_with_overrides():
     scene = hg.load_scene("one-sided", TINY)
     result = hg.collapse(scene, overrides={"sph.t_end_s": 0.01})
-    assert result.summary["t_end_s"] == pytest.approx(0.01) and result.summary["scene_values"]["sph"]["spacing_m"] == 0.005
+    assert (
+        result.summary["t_end_s"] == pytest.approx(0.01) and result.summary["scene_values"]["sph"]["spacing_m"] == 0.005
+    )
 
 
 def test_report_takes_results_and_folders(runs, tmp_path):
@@ -71,24 +79,30 @@ def test_report_takes_results_and_folders(runs, tmp_path):
     assert (tmp_path / "report" / "runs" / "1-sph-one-sided" / "profiles.csv").is_file()
 
 
-@pytest.mark.parametrize("call, message", [
-    (lambda: hg.collapse(scene=42), r"scene: expected a built-in scene name \(one-sided, two-sided\), .* got 42 \(int\)"),
-    (lambda: hg.collapse(scene="one-sidd"), r"scene 'one-sidd': not a built-in scene \(one-sided, two-sided\)"),
-    (lambda: hg.collapse(overrides=["sph.t_end_s=0.1"]), r"overrides: expected a dict"),
-    (lambda: hg.collapse(overrides={"sph.t_end": 0.1}), r"--set sph.t_end: unknown key"),
-    (lambda: hg.collapse(overrides={"sph.t_end_s": -1.0}), r"sph.t_end_s"),
-    (lambda: hg.collapse(law=3), r"law: expected a law JSON path"),
-    (lambda: hg.collapse(materials=3), r"materials: expected a materials TOML path"),
-    (lambda: hg.collapse(overrides=TINY, resume=True), r"resume: needs out"),
-    (lambda: hg.crosscheck(engine="lamps"), r"engine 'lamps': unknown; engines: lammps, liggghts"),
-    (lambda: hg.crosscheck(ranks=0), r"ranks: expected a whole number >= 1, got 0"),
-    (lambda: hg.calibrate(preset="fast"), r"--preset 'fast': allowed"),
-    (lambda: hg.calibrate(packings=("remove9",)), r"--packing remove9: allowed values"),
-    (lambda: hg.calibrate(jobs=0), r"jobs: expected a whole number >= 1"),
-    (lambda: hg.report(42), r"runs: expected run folders or CollapseResults"),
-    (lambda: hg.run(engine="lamps"), r"engine 'lamps': unknown"),
-    (lambda: hg.run(scene="one-sidd"), r"scene 'one-sidd': not a built-in scene"),
-])
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (
+            lambda: hg.collapse(scene=42),
+            r"scene: expected a built-in scene name \(one-sided, two-sided\), .* got 42 \(int\)",
+        ),
+        (lambda: hg.collapse(scene="one-sidd"), r"scene 'one-sidd': not a built-in scene \(one-sided, two-sided\)"),
+        (lambda: hg.collapse(overrides=["sph.t_end_s=0.1"]), r"overrides: expected a dict"),
+        (lambda: hg.collapse(overrides={"sph.t_end": 0.1}), r"--set sph.t_end: unknown key"),
+        (lambda: hg.collapse(overrides={"sph.t_end_s": -1.0}), r"sph.t_end_s"),
+        (lambda: hg.collapse(law=3), r"law: expected a law JSON path"),
+        (lambda: hg.collapse(materials=3), r"materials: expected a materials TOML path"),
+        (lambda: hg.collapse(overrides=TINY, resume=True), r"resume: needs out"),
+        (lambda: hg.crosscheck(engine="lamps"), r"engine 'lamps': unknown; engines: lammps, liggghts"),
+        (lambda: hg.crosscheck(ranks=0), r"ranks: expected a whole number >= 1, got 0"),
+        (lambda: hg.calibrate(preset="fast"), r"--preset 'fast': allowed"),
+        (lambda: hg.calibrate(packings=("remove9",)), r"--packing remove9: allowed values"),
+        (lambda: hg.calibrate(jobs=0), r"jobs: expected a whole number >= 1"),
+        (lambda: hg.report(42), r"runs: expected run folders or CollapseResults"),
+        (lambda: hg.run(engine="lamps"), r"engine 'lamps': unknown"),
+        (lambda: hg.run(scene="one-sidd"), r"scene 'one-sidd': not a built-in scene"),
+    ],
+)
 def test_bad_arguments_raise_one_line_input_errors(call, message, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # nothing is written where the tests run
     with pytest.raises(hg.InputError, match=message) as info:
@@ -117,8 +131,10 @@ def test_verbs_stay_callable_when_every_subpackage_is_imported():
 
 
 def test_import_is_light():
-    code = ("import sys, hybridgran; heavy = [m for m in ('numba', 'lammps', 'matplotlib') if m in sys.modules]; "
-            "print(heavy)")
+    code = (
+        "import sys, hybridgran; heavy = [m for m in ('numba', 'lammps', 'matplotlib') if m in sys.modules]; "
+        "print(heavy)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 

@@ -1,5 +1,6 @@
 """The benchmark: its pieces on hand-built inputs, and ``hybridgran bench --suite quick`` run once
 (module fixture) for well-formed output. No timing is asserted: timings belong to a quiet machine."""
+
 import json
 import math
 import struct
@@ -11,9 +12,16 @@ import numpy as np
 import pytest
 
 from hybridgran.bench.context import ROW_FIELDS, Context
-from hybridgran.bench.suite import SECTIONS, SUITES, run_bench
-from hybridgran.bench.runs import ERROR_KEYS, REPEAT_STUDY, RunResult, deposit_errors, non_finite_outputs, observed_order
+from hybridgran.bench.runs import (
+    ERROR_KEYS,
+    REPEAT_STUDY,
+    RunResult,
+    deposit_errors,
+    non_finite_outputs,
+    observed_order,
+)
 from hybridgran.bench.stability import CLASSES, Case, classify, scaled_law, stability_margin
+from hybridgran.bench.suite import SECTIONS, SUITES, run_bench
 from hybridgran.errors import InputError
 from hybridgran.io.files import read_csv, write_csv
 
@@ -21,7 +29,7 @@ from hybridgran.io.files import read_csv, write_csv
 # ---- pieces ------------------------------------------------------------------------------------
 def test_observed_order_recovers_the_exponent():
     dx = np.array([4e-3, 2e-3, 1e-3])
-    p, n, why = observed_order(dx, 3.0 * dx ** 2)
+    p, n, why = observed_order(dx, 3.0 * dx**2)
     assert n == 3 and why == ""
     assert p == pytest.approx(2.0, abs=1e-9)
 
@@ -32,8 +40,15 @@ def test_observed_order_needs_two_nonzero_errors():
 
 
 def _result(label, runout, height, angle, x, h, status="ok"):
-    summary = {"runout_m": runout, "final_height_m": height, "angle_of_repose_deg": angle,
-               "initial_height_m": 0.015, "initial_width_m": 0.02, "n_particles": 10, "n_steps": 5}
+    summary = {
+        "runout_m": runout,
+        "final_height_m": height,
+        "angle_of_repose_deg": angle,
+        "initial_height_m": 0.015,
+        "initial_width_m": 0.02,
+        "n_particles": 10,
+        "n_steps": 5,
+    }
     return RunResult(label, None, status, 1.0, summary=summary, profile=(np.asarray(x), np.asarray(h)))
 
 
@@ -61,16 +76,22 @@ def test_deposit_errors_are_null_with_a_reason_when_a_run_failed():
 def test_classify_nan_in_an_output_is_a_crash(tmp_path):
     write_csv(tmp_path / "profiles.csv", {"time_s": [0.0, 0.1], "x_m": [0.0, 0.01], "height_m": [0.01, float("nan")]})
     case = Case("c", {}, params={"dt_factor": 0.3})
-    result = RunResult("c", tmp_path, "ok", 1.0, summary={"n_particles": 4, "n_steps": 3, "runout_m": 0.01,
-                                                          "final_height_m": 0.01},
-                       profile=(np.zeros(2), np.zeros(2)))
+    result = RunResult(
+        "c",
+        tmp_path,
+        "ok",
+        1.0,
+        summary={"n_particles": 4, "n_steps": 3, "runout_m": 0.01, "final_height_m": 0.01},
+        profile=(np.zeros(2), np.zeros(2)),
+    )
     assert non_finite_outputs(tmp_path) == ["profiles.csv:height_m"]
     row = classify(case, result)
     assert row["status"] == "crashed" and "non-finite" in row["reason"]
 
 
-@pytest.mark.parametrize("status, expected", [("unstable-diagnosed", "unstable-diagnosed"), ("timeout", "crashed"),
-                                              ("failed", "crashed")])
+@pytest.mark.parametrize(
+    "status, expected", [("unstable-diagnosed", "unstable-diagnosed"), ("timeout", "crashed"), ("failed", "crashed")]
+)
 def test_classify_by_how_the_run_ended(tmp_path, status, expected):
     row = classify(Case("c", {}, params={"dt_factor": 1.0}), RunResult("c", tmp_path, status, 1.0, message="x"))
     assert row["status"] == expected
@@ -78,11 +99,25 @@ def test_classify_by_how_the_run_ended(tmp_path, status, expected):
 
 def test_stability_margin():
     def row(dt, status, spacing=1e-3):
-        return {"dt_factor": dt, "status": status, "spacing_m": spacing, "aspect_ratio": 1.0,
-                "initial_packing": 0.6, "law_stiffness": 1.0, "long_run": False, "disorder": 0.0}
+        return {
+            "dt_factor": dt,
+            "status": status,
+            "spacing_m": spacing,
+            "aspect_ratio": 1.0,
+            "initial_packing": 0.6,
+            "law_stiffness": 1.0,
+            "long_run": False,
+            "disorder": 0.0,
+        }
 
-    rows = [row(0.3, "stable"), row(1.0, "stable"), row(3.0, "unstable-diagnosed"),
-            row(0.3, "stable", 2e-3), row(1.0, "crashed", 2e-3), row(3.0, "stable", 2e-3)]
+    rows = [
+        row(0.3, "stable"),
+        row(1.0, "stable"),
+        row(3.0, "unstable-diagnosed"),
+        row(0.3, "stable", 2e-3),
+        row(1.0, "crashed", 2e-3),
+        row(3.0, "stable", 2e-3),
+    ]
     margin, censored, per_group, why = stability_margin(rows, 0.3)
     assert margin == pytest.approx(1.0) and not censored and why == ""
     margin, censored, _, _ = stability_margin([row(0.3, "stable"), row(1.0, "stable")], 0.3)
@@ -128,8 +163,7 @@ def test_synthetic_dump_series_is_read_by_the_post_processor(tmp_path):
     from hybridgran.dem.postprocess import postprocess_dumps
 
     atoms, contacts, box = write_dump_series(tmp_path, n_frames=3, n_atoms=40)
-    summary = postprocess_dumps(atoms, contacts, Cell(box[:, 0], box[:, 1]), tmp_path / "post", dt=1e-6,
-                                progress=False)
+    summary = postprocess_dumps(atoms, contacts, Cell(box[:, 0], box[:, 1]), tmp_path / "post", dt=1e-6, progress=False)
     assert summary["n_frames"] == 3
     states = read_csv(tmp_path / "post" / "cell_states.csv")
     assert np.all(states["szz_Pa"] > 0)  # repulsive contacts: compressive positive
@@ -148,9 +182,11 @@ def test_a_child_past_its_timeout_is_killed_with_its_process_group(tmp_path):
 
     # the child starts a grandchild in its own group; both must be gone when run_child returns
     pid_file = tmp_path / "grandchild.pid"
-    script = ("import subprocess, sys, time; "
-              "g = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); "
-              f"open({str(pid_file)!r}, 'w').write(str(g.pid)); time.sleep(60)")
+    script = (
+        "import subprocess, sys, time; "
+        "g = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)']); "
+        f"open({str(pid_file)!r}, 'w').write(str(g.pid)); time.sleep(60)"
+    )
     rc, wall, _ = run_child([sys.executable, "-c", script], tmp_path, timeout_s=3.0)
     assert rc is None and 3.0 <= wall < 20.0
     grandchild = int(pid_file.read_text())
@@ -173,14 +209,16 @@ def test_pair_counts_of_ours_and_of_the_peer_are_the_same_definition():
     rng = np.random.default_rng(3)
     h, n_moving = 0.01, 60
     pos = np.vstack([rng.random((n_moving, 2)) * 0.1, np.column_stack([np.linspace(0, 0.1, 20), np.full(20, -0.005)])])
-    pos[n_moving] = pos[0] + [2 * h, 0.0]          # a pair at exactly the support: not counted
+    pos[n_moving] = pos[0] + [2 * h, 0.0]  # a pair at exactly the support: not counted
     d = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
-    r_list = 2.4 * h                               # the table holds a skin beyond the support
-    table = [[j for j in range(len(pos)) if j != i and d[i, j] < r_list and (i < n_moving or j < n_moving)]
-             for i in range(len(pos))]
+    r_list = 2.4 * h  # the table holds a skin beyond the support
+    table = [
+        [j for j in range(len(pos)) if j != i and d[i, j] < r_list and (i < n_moving or j < n_moving)]
+        for i in range(len(pos))
+    ]
     nbr = np.zeros((len(pos), max(map(len, table))), np.int64)
     for i, row in enumerate(table):
-        nbr[i, :len(row)] = row
+        nbr[i, : len(row)] = row
     nl = SimpleNamespace(nbr=nbr, nnb=np.array([len(r) for r in table]))
     brute = int(np.count_nonzero((d[:n_moving] < 2 * h) & ~np.eye(len(pos), dtype=bool)[:n_moving]))
     assert brute > n_moving and sum(len(r) for r in table[:n_moving]) > brute  # the skin is really there
@@ -285,7 +323,9 @@ def test_quick_sections_content(quick):
     bd = data["throughput"]["sizes"][0]["step_breakdown"]
     # the two pair loops are part of the step (exclusive times of the same steps) and both were seen
     assert 0 < bd["pair_loops_s"] < bd["step_time_s"] and bd["bound_sum_s"] > 0
-    assert len([k for k in bd["per_step_s"] if k.split(".")[-1].startswith(("velocity_gradient_", "accelerations_"))]) == 2
+    assert (
+        len([k for k in bd["per_step_s"] if k.split(".")[-1].startswith(("velocity_gradient_", "accelerations_"))]) == 2
+    )
     assert bd["pair_loops_cap_sph_vs_bound"] == pytest.approx(bd["bound_sum_s"] / bd["pair_loops_s"])
     peer = data["throughput"]["peer"]
     assert peer["status"] in ("ok", "skipped", "unavailable") and (peer["status"] == "ok" or peer["reason"])
@@ -297,7 +337,7 @@ def test_quick_sections_content(quick):
         assert 100 < r["solver_array_bytes_per_particle"] <= 1.05 * peak, r
     oh = data["dem_overhead"]
     if data["sections"]["dem_overhead"]["status"] == "ok":
-        assert oh["bare_n_steps"] == oh["n_steps"] > 0          # the bare run ran the very same deck
+        assert oh["bare_n_steps"] == oh["n_steps"] > 0  # the bare run ran the very same deck
         assert oh["in_run_overhead_s"] > 0 and oh["ours_cpu_time_s"] > 0 and oh["bare_lmp_cpu_time_s"] > 0
         assert oh["overhead_s"] == pytest.approx(oh["ours_wall_time_s"] - oh["bare_lmp_wall_time_s"])
     st = data["stability"]
@@ -309,7 +349,7 @@ def test_quick_sections_content(quick):
     for r in (r for r in skips if r.get("timed_repeats")):
         assert r["timed_repeats"] == SUITES["quick"].skip_repeats == len(r["wall_times_with_skip_s"]), r
         assert r["wall_time_with_skip_s"] == min(r["wall_times_with_skip_s"]), r
-        assert r["repeats_identical"] is True, r   # same settings, same deposit
+        assert r["repeats_identical"] is True, r  # same settings, same deposit
     base = data["skips"]["baseline_spread"]
     assert base["repeats"] == SUITES["quick"].skip_spread_repeats == len(base["errors"])
     assert all(base["spread"][k] == max(e[k] for e in base["errors"]) >= 0 for k in ERROR_KEYS), base
@@ -323,7 +363,7 @@ def test_quick_sections_content(quick):
 def test_quick_tables_and_figures(quick):
     _, out = quick
     header = (out / "runs.csv").read_text().splitlines()[0].split(",")
-    assert header[:len(ROW_FIELDS)] == list(ROW_FIELDS)
+    assert header[: len(ROW_FIELDS)] == list(ROW_FIELDS)
     stability = read_csv(out / "stability.csv")
     assert set(stability["status"]) <= set(CLASSES)
     for name in ("throughput.csv", "skips.csv", "convergence_order.csv", "memory_postprocess.csv"):
@@ -342,8 +382,13 @@ def test_a_skip_change_within_the_reference_spread_is_marked_so():
     from hybridgran.bench.skips import mark_within_spread
 
     spread = {"err_runout_rel": 0.06, "err_height_rel": 1e-5, "err_angle_deg": 4.0, "err_profile_l2": 0.07}
-    base = {"solver": "sph", "changes_answer": True, "err_runout_rel": 0.0, "err_height_rel": 1e-4,
-            "err_profile_l2": 0.02}
+    base = {
+        "solver": "sph",
+        "changes_answer": True,
+        "err_runout_rel": 0.0,
+        "err_height_rel": 1e-4,
+        "err_profile_l2": 0.02,
+    }
     inside = {**base, "skip": "a", "err_angle_deg": 1.4, "exceeds_tolerance": ["err_angle_deg"]}
     outside = {**base, "skip": "b", "err_angle_deg": 4.7, "exceeds_tolerance": ["err_angle_deg"]}
     same = {**base, "skip": "c", "changes_answer": False, "err_angle_deg": 0.1, "exceeds_tolerance": []}
@@ -353,7 +398,7 @@ def test_a_skip_change_within_the_reference_spread_is_marked_so():
     assert "within_reference_spread" not in same
     rows = [dict(inside)]
     rows[0].pop("within_reference_spread")
-    mark_within_spread(rows, {**spread, "err_angle_deg": None})   # no spread measured: nothing marked
+    mark_within_spread(rows, {**spread, "err_angle_deg": None})  # no spread measured: nothing marked
     assert "within_reference_spread" not in rows[0]
 
 
@@ -375,11 +420,11 @@ def test_resume_reuses_only_a_finished_case_with_the_same_command(tmp_path, monk
     again = br.run_collapse_case("c", "one-sided", {"sph.spacing_m": 2e-3}, case, resume=True)
     assert len(calls) == 1 and again.resumed and not first.resumed
     assert again.wall_time_s == 2.5 and again.summary == first.summary and again.ok
-    br.run_collapse_case("c", "one-sided", {"sph.spacing_m": 2e-3}, case)              # no --resume: runs
+    br.run_collapse_case("c", "one-sided", {"sph.spacing_m": 2e-3}, case)  # no --resume: runs
     br.run_collapse_case("c", "one-sided", {"sph.spacing_m": 1e-3}, case, resume=True)  # other settings: runs
     assert len(calls) == 3
-    br.run_collapse_case("c", "one-sided", {"sph.seed": 9}, case)                       # failed exit
-    br.run_collapse_case("c", "one-sided", {"sph.seed": 9}, case, resume=True)          # is run again
+    br.run_collapse_case("c", "one-sided", {"sph.seed": 9}, case)  # failed exit
+    br.run_collapse_case("c", "one-sided", {"sph.seed": 9}, case, resume=True)  # is run again
     assert len(calls) == 5
 
 

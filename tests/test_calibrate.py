@@ -1,16 +1,19 @@
 """The quick calibration end to end: LAMMPS shear cell -> states.csv, law.json, summary.json, figures."""
+
 import json
 
 import numpy as np
 import pytest
 
-from hybridgran.io.files import read_csv
 from hybridgran.constitutive.lawfile import Law, stress_from_coefficients
+from hybridgran.io.files import read_csv
 
 pytestmark = [pytest.mark.lammps, pytest.mark.slow]  # the quick calibration: ~2-3 min on 2 cores
 
-REQUIRED = ("packing branch time_s shear_disp_m exx eyy ezz gxy gyz gzx sxx_Pa syy_Pa szz_Pa sxy_Pa syz_Pa szx_Pa "
-            "bulk_density_kgm3 packing_fraction A1 A2 A3 A4 A5 A6 cond_normal cond_shear").split()
+REQUIRED = (
+    "packing branch time_s shear_disp_m exx eyy ezz gxy gyz gzx sxx_Pa syy_Pa szz_Pa sxy_Pa syz_Pa szx_Pa "
+    "bulk_density_kgm3 packing_fraction A1 A2 A3 A4 A5 A6 cond_normal cond_shear"
+).split()
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,9 @@
 """Cell state: eq 7 by hand, kinetic stress by hand, strains of an affine field, sphere-slab density."""
+
 import numpy as np
 import pytest
 
-from hybridgran.dem.cellstate import Cell, StrainIntegrator, cell_state, cell_density, velocity_gradient
+from hybridgran.dem.cellstate import Cell, StrainIntegrator, cell_density, cell_state, velocity_gradient
 from hybridgran.errors import InputError
 
 BOX = np.array([[0.0, 10.0], [0.0, 10.0], [0.0, 10.0]])
@@ -14,9 +15,17 @@ def _atoms(xyz, v=None, radius=0.5, mass=1.0):
     xyz = np.asarray(xyz, float)
     v = np.zeros_like(xyz) if v is None else np.asarray(v, float)
     n = len(xyz)
-    return {"id": np.arange(1.0, n + 1), "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
-            "vx": v[:, 0], "vy": v[:, 1], "vz": v[:, 2],
-            "radius": np.full(n, radius), "mass": np.broadcast_to(np.asarray(mass, float), (n,)).copy()}
+    return {
+        "id": np.arange(1.0, n + 1),
+        "x": xyz[:, 0],
+        "y": xyz[:, 1],
+        "z": xyz[:, 2],
+        "vx": v[:, 0],
+        "vy": v[:, 1],
+        "vz": v[:, 2],
+        "radius": np.full(n, radius),
+        "mass": np.broadcast_to(np.asarray(mass, float), (n,)).copy(),
+    }
 
 
 def _contacts(rows):
@@ -30,13 +39,18 @@ def _contacts(rows):
 
 # p1, p2 inside the cell; p3 above it (z = 5.5); p4 at x = 9.7, outside, touching p1 across the
 # periodic x boundary (minimum image x1 - x4 = 0.5 - 9.7 + 10 = 0.8).
-HAND_ATOMS = _atoms([(0.5, 2, 4.5), (1.5, 2, 4.5), (1.5, 2, 5.5), (9.7, 2, 4.5)],
-                    v=[(1, 0, 0), (-1, 2, 0), (50, -40, 30), (-70, 10, 20)], mass=[1.0, 3.0, 1.0, 1.0])
-HAND_CONTACTS = _contacts([
-    (1, 2, (-3, 0, 0), (0, 0.5, 0)),   # d = (-1, 0, 0), w = 1
-    (2, 3, (0, 0, -2), (0.2, 0, 0)),   # d = (0, 0, -1), w = 1/2 (3 is outside)
-    (1, 4, (4, 0, 0), (0, 0, 0)),      # d = (0.8, 0, 0) by minimum image, w = 1/2
-])
+HAND_ATOMS = _atoms(
+    [(0.5, 2, 4.5), (1.5, 2, 4.5), (1.5, 2, 5.5), (9.7, 2, 4.5)],
+    v=[(1, 0, 0), (-1, 2, 0), (50, -40, 30), (-70, 10, 20)],
+    mass=[1.0, 3.0, 1.0, 1.0],
+)
+HAND_CONTACTS = _contacts(
+    [
+        (1, 2, (-3, 0, 0), (0, 0.5, 0)),  # d = (-1, 0, 0), w = 1
+        (2, 3, (0, 0, -2), (0.2, 0, 0)),  # d = (0, 0, -1), w = 1/2 (3 is outside)
+        (1, 4, (4, 0, 0), (0, 0, 0)),  # d = (0.8, 0, 0) by minimum image, w = 1/2
+    ]
+)
 
 
 def test_eq7_by_hand_with_half_weight_and_minimum_image():

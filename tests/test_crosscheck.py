@@ -6,22 +6,22 @@ Engine tests carry ``@pytest.mark.lammps`` / ``@pytest.mark.liggghts``: tests/co
 with the reason when the engine is absent, and fails them when CI is set. The quick collapses are in
 the slow tier (``-m slow``).
 """
+
 import math
 import re
 
 import numpy as np
 import pytest
 
-from hybridgran.io.runfolder import SUMMARY_SCHEMA
-
 from hybridgran import engines
 from hybridgran.cli import crosscheck as crosscheck_cli
+from hybridgran.config.materials import load_materials
 from hybridgran.dem import collapse as crosscheck
 from hybridgran.dem.packing import packing_grid
 from hybridgran.engines.liggghts import prime_seeds
 from hybridgran.errors import EngineError, InputError
 from hybridgran.io.files import read_csv, read_json
-from hybridgran.config.materials import load_materials
+from hybridgran.io.runfolder import SUMMARY_SCHEMA
 
 # The quick preset of the one-sided scene: the paper bed at half scale, a 40 mm x 29.5 mm column
 # (a = 0.74) in the 5 mm channel, 1.5 mm grains: ~1,750 grains, 20 grains high, 3.3 across the depth.
@@ -46,24 +46,25 @@ def test_unknown_engine_is_a_clear_error(tmp_path):
 
 def test_grain_larger_than_depth_is_a_clear_error(tmp_path):
     with pytest.raises(InputError, match=r"not smaller than the\s+depth 0.005 m"):
-        crosscheck.run_crosscheck("lammps", "one-sided", "quick", {"dem.grain_diameter_m": 5e-3},
-                                  out_dir=tmp_path)
+        crosscheck.run_crosscheck("lammps", "one-sided", "quick", {"dem.grain_diameter_m": 5e-3}, out_dir=tmp_path)
 
 
 def test_periodic_depth_needs_two_grains(tmp_path):
     with pytest.raises(InputError, match="periodic depth"):
-        crosscheck.run_crosscheck("liggghts", "one-sided", "quick",
-                                  ["dem.depth_treatment=periodic", "dem.grain_diameter_m=3e-3"],
-                                  out_dir=tmp_path)
+        crosscheck.run_crosscheck(
+            "liggghts",
+            "one-sided",
+            "quick",
+            ["dem.depth_treatment=periodic", "dem.grain_diameter_m=3e-3"],
+            out_dir=tmp_path,
+        )
 
 
 def test_column_of_few_grains_and_too_many_grains_are_refused(tmp_path):
     with pytest.raises(InputError, match="less than four grains"):
-        crosscheck.run_crosscheck("lammps", "one-sided", "quick", {"column.height_m": 0.005},
-                                  out_dir=tmp_path)
+        crosscheck.run_crosscheck("lammps", "one-sided", "quick", {"column.height_m": 0.005}, out_dir=tmp_path)
     with pytest.raises(InputError, match="grains of 5e-05 m; must be <="):
-        crosscheck.run_crosscheck("lammps", "one-sided", "quick", {"dem.grain_diameter_m": 5e-5},
-                                  out_dir=tmp_path)
+        crosscheck.run_crosscheck("lammps", "one-sided", "quick", {"dem.grain_diameter_m": 5e-5}, out_dir=tmp_path)
 
 
 def test_unknown_preset_and_unknown_key(tmp_path):
@@ -95,16 +96,32 @@ def test_cli_rejects_unknown_engine_and_parses_overrides(capsys):
         _parser().parse_args(["crosscheck", "--engine", "yade", "--out", "x"])
     assert exc.value.code == 2
     assert "invalid choice: 'yade'" in capsys.readouterr().err
-    args = _parser().parse_args(["crosscheck", "--engine", "liggghts", "--scene", "two-sided", "--set",
-                                 "dem.seed=7", "column.width_m=0.03", "--set", "dem.t_end_s=1", "--np",
-                                 "2", "--out", "x"])
+    args = _parser().parse_args(
+        [
+            "crosscheck",
+            "--engine",
+            "liggghts",
+            "--scene",
+            "two-sided",
+            "--set",
+            "dem.seed=7",
+            "column.width_m=0.03",
+            "--set",
+            "dem.t_end_s=1",
+            "--np",
+            "2",
+            "--out",
+            "x",
+        ]
+    )
     assert args.set == ["dem.seed=7", "column.width_m=0.03", "dem.t_end_s=1"] and args.np == 2
     assert args.preset == "quick" and args.func is crosscheck_cli.handler
 
 
 def test_cli_reports_a_bad_scene_as_one_line(tmp_path, capsys):
-    args = _parser().parse_args(["crosscheck", "--engine", "lammps", "--set", "dem.grain_diameter_m=6e-3",
-                                 "--out", str(tmp_path)])
+    args = _parser().parse_args(
+        ["crosscheck", "--engine", "lammps", "--set", "dem.grain_diameter_m=6e-3", "--out", str(tmp_path)]
+    )
     with pytest.raises(InputError, match="not smaller than the"):
         args.func(args)
 
@@ -122,12 +139,15 @@ def test_every_deck_variable_is_declared_in_the_deck(engine):
     assert math.isclose(0.5 * (lo + hi), 0.5 * scene.width_m) and math.isclose(hi - lo, scene.floor_length_m)
 
 
-@pytest.mark.parametrize("removed, expected", [
-    (["right"], (0.0, 0.2)),               # from the wall that stays, over floor_length
-    (["left"], (0.04 - 0.2, 0.04)),
-    (["left", "right"], (0.02 - 0.1, 0.02 + 0.1)),  # centred on the column
-    ([], (0.0, 0.04)),                     # nothing removed: under the column only
-])
+@pytest.mark.parametrize(
+    "removed, expected",
+    [
+        (["right"], (0.0, 0.2)),  # from the wall that stays, over floor_length
+        (["left"], (0.04 - 0.2, 0.04)),
+        (["left", "right"], (0.02 - 0.1, 0.02 + 0.1)),  # centred on the column
+        ([], (0.0, 0.04)),  # nothing removed: under the column only
+    ],
+)
 def test_floor_span_by_hand(removed, expected):
     from hybridgran.column.geometry import floor_span
 
@@ -163,7 +183,7 @@ def test_presets_scale_the_scene_and_set_the_grain_size():
 def test_prime_seeds_are_distinct_primes_above_10000():
     seeds = prime_seeds(4242, 7)
     assert len(set(seeds)) == 7 and min(seeds) > 10000
-    assert all(all(p % k for k in range(2, int(p ** 0.5) + 1)) for p in seeds)
+    assert all(all(p % k for k in range(2, int(p**0.5) + 1)) for p in seeds)
     assert prime_seeds(4242, 7) == seeds and prime_seeds(4243, 7) != seeds
 
 
@@ -180,7 +200,7 @@ def test_packing_grid_of_a_cubic_lattice_is_pi_over_6():
     assert np.allclose(phi[inside], math.pi / 6, rtol=0.01)
     floor = np.ix_((xc > 4 * a) & (xc < 36 * a), zc < a)
     assert np.allclose(phi[floor], math.pi / 6, rtol=0.15)
-    assert np.all(phi[:, zc > 22 * a] < 0.01)            # nothing above the bed
+    assert np.all(phi[:, zc > 22 * a] < 0.01)  # nothing above the bed
 
 
 def test_engine_runner_stops_the_engine_when_progress_raises(tmp_path):
@@ -191,7 +211,7 @@ def test_engine_runner_stops_the_engine_when_progress_raises(tmp_path):
     from hybridgran.engines.base import run_logged
 
     log = tmp_path / "log.fake"
-    log.write_text("Step Time\n  100 0.001\n")   # a thermo line: progress is called with step 100
+    log.write_text("Step Time\n  100 0.001\n")  # a thermo line: progress is called with step 100
     calls = []
 
     def progress(step):
@@ -240,7 +260,7 @@ def _check_collapse(out, summary, engine):
     first, last = prof["time_s"] == 0.0, prof["time_s"] == t_end
     area0 = np.sum(prof["height_m"][first]) * D_SMALL
     mean_h_end = np.sum(prof["height_m"][last]) * D_SMALL / summary["runout_m"]
-    assert mean_h_end < 0.8 * area0 / l0     # the deposit is lower on average than the column
+    assert mean_h_end < 0.8 * area0 / l0  # the deposit is lower on average than the column
     assert 20.0 < summary["angle_of_repose_deg"] < 45.0
     assert (out / "packing_grid.npz").is_file() and (out / "summary.json").is_file()
     assert read_json(out / "summary.json")["n_particles"] == n
@@ -249,7 +269,7 @@ def _check_collapse(out, summary, engine):
     times = np.unique(prof["time_s"])
     assert summary["n_frames"] == len(times) and len(dumps) <= summary["n_frames"] <= len(dumps) + 1
     steps = sorted(int(p.name.split(".")[2]) for p in dumps)
-    np.testing.assert_allclose(times[:len(steps)], np.array(steps) * summary["dt_s"], rtol=1e-12)
+    np.testing.assert_allclose(times[: len(steps)], np.array(steps) * summary["dt_s"], rtol=1e-12)
 
 
 @pytest.mark.slow
@@ -265,10 +285,11 @@ def test_liggghts_quick_collapse(liggghts_run):
     _check_collapse(out, summary, "liggghts")
     # the deck's restitution mapping (LAMMPS tsuji e -> LIGGGHTS coefficientRestitution), recomputed
     e = 0.9
-    alpha = sum(c * e ** k for k, c in enumerate((1.2728, -4.2783, 11.087, -22.348, 27.467, -18.022, 4.8218)))
+    alpha = sum(c * e**k for k, c in enumerate((1.2728, -4.2783, 11.087, -22.348, 27.467, -18.022, 4.8218)))
     beta = math.sqrt(0.4) * alpha
-    assert math.isclose(summary["deck_parameters"]["rest_liggghts"], math.exp(-math.pi * beta / math.sqrt(1 - beta ** 2)),
-                        rel_tol=1e-9)
+    assert math.isclose(
+        summary["deck_parameters"]["rest_liggghts"], math.exp(-math.pi * beta / math.sqrt(1 - beta**2)), rel_tol=1e-9
+    )
     assert abs(summary["deck_parameters"]["rest_liggghts"] - e) < 1e-3
 
 

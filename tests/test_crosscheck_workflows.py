@@ -1,6 +1,7 @@
 """The DEM workflows run end to end in smoke mode (a 16 x 12 mm column of 2-2.5 mm grains, 50-120
 grains, a few seconds per run): grain convergence (LAMMPS, one-sided) and the two-engine converged
 run (two-sided, so both engines also build the two-sided scene)."""
+
 import importlib.util
 from pathlib import Path
 
@@ -25,7 +26,7 @@ def test_grain_convergence_smoke(tmp_path):
     result = read_json(tmp_path / "convergence.json")
     runs = result["runs"]
     assert [r["grain_diameter_m"] for r in runs] == [2.5e-3, 2.0e-3]
-    assert runs[1]["n_particles"] > runs[0]["n_particles"] > 20     # every output states the count
+    assert runs[1]["n_particles"] > runs[0]["n_particles"] > 20  # every output states the count
     assert 0.0 <= runs[1]["l2_vs_previous"] < 1.0
     assert (tmp_path / "convergence.png").is_file() and (tmp_path / "convergence.csv").is_file()
 

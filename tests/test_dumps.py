@@ -1,12 +1,13 @@
 """LAMMPS dump reader: the shipped snippet, role mapping, and errors for missing columns and truncation."""
+
 import inspect
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from hybridgran.io.dumps import iter_frames, parse_map_items
 from hybridgran.errors import InputError
+from hybridgran.io.dumps import iter_frames, parse_map_items
 
 SNIPPET = Path(__file__).resolve().parents[1] / "lammps_inputs" / "dump_snippet"
 ATOMS, CONTACTS = SNIPPET / "atoms.dump", SNIPPET / "contacts.dump"
@@ -70,12 +71,12 @@ def test_truncated_file_reports_file_and_line(tmp_path):
     lines = ATOMS.read_text().splitlines(keepends=True)
     second = [k for k, line in enumerate(lines) if line.startswith("ITEM: ATOMS")][1]
     cut = tmp_path / "cut.dump"
-    cut.write_text("".join(lines[:second + 41]))  # frame 2 has 40 of its 100 rows
+    cut.write_text("".join(lines[: second + 41]))  # frame 2 has 40 of its 100 rows
     frames = iter_frames(cut, "atoms")
     assert next(frames).timestep == 20000
     with pytest.raises(InputError, match=rf"cut.dump: truncated at line {second + 42}: timestep 20100 expects 100"):
         next(frames)
-    cut.write_text("".join(lines[:second + 100]) + lines[second + 100][:15])  # last row half-written
+    cut.write_text("".join(lines[: second + 100]) + lines[second + 100][:15])  # last row half-written
     with pytest.raises(InputError, match=rf"cut.dump: unreadable rows in lines {second + 2}-{second + 101}"):
         list(iter_frames(cut, "atoms"))
 
@@ -89,9 +90,11 @@ def test_non_si_units_are_rejected(tmp_path):
 
 def test_frames_stream_one_at_a_time(tmp_path):
     """A 1-MB file of 4000 frames is read lazily: the first frame comes before the bad tail is seen."""
-    frame = ("ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n5\nITEM: BOX BOUNDS pp pp ff\n"
-             "0 1\n0 1\n0 2\nITEM: ATOMS id x y z vx vy vz radius mass\n"
-             + "".join(f"{i} 0.{i} 0.5 1.0 0 0 {{step}} 0.01 1e-6\n" for i in range(1, 6)))
+    frame = (
+        "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n5\nITEM: BOX BOUNDS pp pp ff\n"
+        "0 1\n0 1\n0 2\nITEM: ATOMS id x y z vx vy vz radius mass\n"
+        + "".join(f"{i} 0.{i} 0.5 1.0 0 0 {{step}} 0.01 1e-6\n" for i in range(1, 6))
+    )
     path = tmp_path / "many.dump"
     with open(path, "w") as fh:
         for step in range(4000):

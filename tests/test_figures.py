@@ -1,4 +1,5 @@
 """hybridgran.io.figures.render: a run's figures drawn side by side give what drawing them in turn gives."""
+
 import pytest
 
 from hybridgran.io.figures import render, stacked_panels

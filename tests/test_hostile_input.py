@@ -1,5 +1,6 @@
 """Hostile numeric input: NaN and infinity are bad input, refused where they enter with one line naming
 the field (a comparison with NaN is false, so a bare range check would let them through)."""
+
 import math
 
 import pytest
@@ -12,16 +13,29 @@ NON_FINITE = ("nan", "inf", "-inf")
 
 
 @pytest.mark.parametrize("text", NON_FINITE)
-@pytest.mark.parametrize("key", ["physics.settle_time_s", "sph.t_end_s", "sph.spacing_m", "sph.hfac",
-                                 "sph.sleep_after_s", "physics.initial_packing", "physics.gravity_mps2",
-                                 "column.width_m", "dem.grain_diameter_m"])
+@pytest.mark.parametrize(
+    "key",
+    [
+        "physics.settle_time_s",
+        "sph.t_end_s",
+        "sph.spacing_m",
+        "sph.hfac",
+        "sph.sleep_after_s",
+        "physics.initial_packing",
+        "physics.gravity_mps2",
+        "column.width_m",
+        "dem.grain_diameter_m",
+    ],
+)
 def test_non_finite_scene_values_are_refused_naming_the_key(key, text):
     with pytest.raises(InputError, match=rf"'{key}' = .*must be a finite number"):
         load_scene("one-sided", [f"{key}={text}"])
 
 
 def test_the_error_blames_the_override_and_states_the_allowed_range():
-    with pytest.raises(InputError, match=r"^--set: 'physics.initial_packing' = nan; must be a finite number \(>= 0.3 and <= 0.74\)$"):
+    with pytest.raises(
+        InputError, match=r"^--set: 'physics.initial_packing' = nan; must be a finite number \(>= 0.3 and <= 0.74\)$"
+    ):
         load_scene("one-sided", ["physics.initial_packing=nan"])
 
 

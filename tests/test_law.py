@@ -1,13 +1,14 @@
 """The law: per-state A-solve round trip, stress-matching fit, Numba vs numpy evaluation, file checks."""
+
 import json
 
 import numpy as np
 import pytest
 
-from hybridgran.errors import InputError
+from hybridgran.constitutive.fit import fit_law, solve_states
 from hybridgran.constitutive.kernels import law_coefficients, law_stress, scalar_strains
 from hybridgran.constitutive.lawfile import Law
-from hybridgran.constitutive.fit import fit_law, solve_states
+from hybridgran.errors import InputError
 
 
 def general_states(n, rng):
@@ -19,8 +20,16 @@ def general_states(n, rng):
 def test_solve_states_round_trip():
     rng = np.random.default_rng(1)
     strain = general_states(50, rng)
-    a_true = np.column_stack([rng.uniform(1e5, 5e5, 50), rng.uniform(1e4, 1e5, 50), rng.uniform(-1e3, 1e3, 50),
-                              rng.uniform(1, 10, 50), rng.uniform(-1, 1, 50), rng.uniform(-1, 1, 50)])
+    a_true = np.column_stack(
+        [
+            rng.uniform(1e5, 5e5, 50),
+            rng.uniform(1e4, 1e5, 50),
+            rng.uniform(-1e3, 1e3, 50),
+            rng.uniform(1, 10, 50),
+            rng.uniform(-1, 1, 50),
+            rng.uniform(-1, 1, 50),
+        ]
+    )
     from hybridgran.constitutive.lawfile import stress_from_coefficients
 
     stress = stress_from_coefficients(a_true, strain)
@@ -74,7 +83,7 @@ def test_numba_law_equals_python_law():
         law_coefficients(law.arrays, e_n, e_s, rho[i], 0, out)
         np.testing.assert_allclose(out, law.coefficients(e_n, e_s, rho[i])[0], rtol=1e-12)
         law_stress(law.arrays, strain[i], rho[i], 0, out)
-        np.testing.assert_allclose(out, law.stress(strain[i:i + 1], rho[i:i + 1])[0], rtol=1e-10, atol=1e-9)
+        np.testing.assert_allclose(out, law.stress(strain[i : i + 1], rho[i : i + 1])[0], rtol=1e-10, atol=1e-9)
 
 
 def test_embedded_default_law_loads():

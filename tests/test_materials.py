@@ -1,7 +1,7 @@
 import pytest
 
-from hybridgran.errors import InputError
 from hybridgran.config.materials import load_materials
+from hybridgran.errors import InputError
 
 
 def test_packaged_materials():
@@ -10,12 +10,15 @@ def test_packaged_materials():
     assert 1e-7 < m.rayleigh_time_s() < 1e-4
 
 
-@pytest.mark.parametrize("edit, match", [
-    (lambda t: t.replace("diameter_m = 2.0e-4\n", ""), "missing required key 'particle.diameter_m'"),
-    (lambda t: t.replace("friction = 0.5", "friction = -0.5"), "contact.friction"),
-    (lambda t: t + "\n[contact2]\nx = 1\n", "unknown key"),
-    (lambda t: t.replace("poisson_ratio = 0.25", "poisson_ratio = \"a\""), "must be float"),
-])
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda t: t.replace("diameter_m = 2.0e-4\n", ""), "missing required key 'particle.diameter_m'"),
+        (lambda t: t.replace("friction = 0.5", "friction = -0.5"), "contact.friction"),
+        (lambda t: t + "\n[contact2]\nx = 1\n", "unknown key"),
+        (lambda t: t.replace("poisson_ratio = 0.25", 'poisson_ratio = "a"'), "must be float"),
+    ],
+)
 def test_bad_materials_name_the_field(tmp_path, edit, match):
     from hybridgran.config.materials import load_materials as load
 

@@ -1,4 +1,5 @@
 """workflows/tour.ipynb runs top to bottom in its smoke mode (HYBRIDGRAN_SMOKE=1) in a fresh kernel."""
+
 from pathlib import Path
 
 import pytest
@@ -19,8 +20,9 @@ def test_tour_runs_in_smoke_mode(tmp_path, monkeypatch):
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     nb = nbformat.read(TOUR, as_version=4)
     # a cold Numba cache compiles the kernels in the first collapse (about a minute on 2 cores)
-    client = nbclient.NotebookClient(nb, timeout=900, kernel_name="python3",
-                                     resources={"metadata": {"path": str(tmp_path)}})
+    client = nbclient.NotebookClient(
+        nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    )
     client.execute()  # raises CellExecutionError naming the cell on any error
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert stream_text(code[-1]).startswith("tour done: 192 particles, runout ")

@@ -5,6 +5,7 @@ The virtual environment reuses this interpreter's packages (numpy, numba, lammps
 ``.pth`` file, so only hybridgran itself is built and installed (``--no-deps``); pip fetches the build
 backend (setuptools, pyproject's ``build-system``) into its isolated build environment.
 """
+
 import json
 import os
 import shutil
@@ -14,7 +15,6 @@ import sysconfig
 from pathlib import Path
 
 import pytest
-
 
 pytestmark = [pytest.mark.slow, pytest.mark.packaging]
 
@@ -26,6 +26,7 @@ UNTRACKED = {".git", ".venv", "build", "out", "runs", "hybridgran_run", ".pytest
 def _copy_source(dst):
     """The source tree without checkouts' outputs: a non-editable build writes build/ and *.egg-info
     beside the sources, so it builds from a copy."""
+
     def ignore(folder, names):
         top = UNTRACKED if Path(folder) == REPO else set()
         return {n for n in names if n in top or n == "__pycache__" or n.endswith(".egg-info")}
@@ -35,8 +36,12 @@ def _copy_source(dst):
 
 
 def _site_packages(venv):
-    out = subprocess.run([str(venv / "bin" / "python"), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
-                         check=True, capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [str(venv / "bin" / "python"), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
     return Path(out.strip())
 
 
@@ -49,8 +54,10 @@ def installed(tmp_path_factory):
     parent = {sysconfig.get_path("purelib"), sysconfig.get_path("platlib")}
     (_site_packages(venv) / "_parent_env.pth").write_text("\n".join(sorted(parent)) + "\n")
     python = venv / "bin" / "python"
-    subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", "--ignore-installed",
-                    str(_copy_source(tmp / "src"))], check=True)
+    subprocess.run(
+        [str(python), "-m", "pip", "install", "-q", "--no-deps", "--ignore-installed", str(_copy_source(tmp / "src"))],
+        check=True,
+    )
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     # the venv's own commands first; this interpreter's folder for the lmp launcher of the lammps wheel
     env["PATH"] = os.pathsep.join([str(venv / "bin"), str(Path(sys.executable).parent), env.get("PATH", "")])
@@ -67,21 +74,41 @@ def _run(cmd, env, cwd):
 def test_the_command_runs_from_outside_the_source(installed, tmp_path):
     venv, env = installed
     assert "collapse" in _run(["hybridgran", "--help"], env, tmp_path)
-    _run(["hybridgran", "collapse", "--scene", "one-sided", "--set", "sph.t_end_s=0.01", "--set",
-          "physics.settle_time_s=0.005", "--set", "sph.spacing_m=0.004", "--set", "physics.dimension=2",
-          "--out", "collapse", "--quiet"], env, tmp_path)
+    _run(
+        [
+            "hybridgran",
+            "collapse",
+            "--scene",
+            "one-sided",
+            "--set",
+            "sph.t_end_s=0.01",
+            "--set",
+            "physics.settle_time_s=0.005",
+            "--set",
+            "sph.spacing_m=0.004",
+            "--set",
+            "physics.dimension=2",
+            "--out",
+            "collapse",
+            "--quiet",
+        ],
+        env,
+        tmp_path,
+    )
     summary = json.loads((tmp_path / "collapse" / "summary.json").read_text())
     assert summary["n_particles"] > 0 and (tmp_path / "collapse" / "profiles.csv").is_file()
 
 
 def test_decks_scenes_and_the_default_law_are_installed_files(installed, tmp_path):
     venv, env = installed
-    probe = ("import json, hybridgran\n"
-             "from hybridgran.engines.lammps import DECK_DIR, deck_path\n"
-             "from hybridgran.constitutive.lawfile import default_law_path\n"
-             "from hybridgran.config.scene import builtin_scenes\n"
-             "print(json.dumps({'package': hybridgran.__file__, 'deck': str(deck_path('shear_cell.in')),\n"
-             "  'decks': str(DECK_DIR), 'law': str(default_law_path()), 'scenes': list(builtin_scenes())}))\n")
+    probe = (
+        "import json, hybridgran\n"
+        "from hybridgran.engines.lammps import DECK_DIR, deck_path\n"
+        "from hybridgran.constitutive.lawfile import default_law_path\n"
+        "from hybridgran.config.scene import builtin_scenes\n"
+        "print(json.dumps({'package': hybridgran.__file__, 'deck': str(deck_path('shear_cell.in')),\n"
+        "  'decks': str(DECK_DIR), 'law': str(default_law_path()), 'scenes': list(builtin_scenes())}))\n"
+    )
     found = json.loads(_run([str(venv / "bin" / "python"), "-c", probe], env, tmp_path))
     site = _site_packages(venv).resolve()
     for key in ("package", "deck", "decks", "law"):
@@ -100,6 +127,26 @@ def test_the_installed_settle_deck_runs_with_its_included_contact_model(installe
     """``lmp -in`` the installed shear_settle.in, which includes granular_model.in from ``inputs``."""
     venv, env = installed
     decks = _site_packages(venv) / "hybridgran" / "engines" / "decks"
-    _run(["lmp", "-in", str(decks / "shear_settle.in"), "-var", "inputs", str(decks), "-var", "outdir", ".",
-          "-var", "natoms", "50", "-log", "log.lammps", "-screen", "none"], env, tmp_path)
+    _run(
+        [
+            "lmp",
+            "-in",
+            str(decks / "shear_settle.in"),
+            "-var",
+            "inputs",
+            str(decks),
+            "-var",
+            "outdir",
+            ".",
+            "-var",
+            "natoms",
+            "50",
+            "-log",
+            "log.lammps",
+            "-screen",
+            "none",
+        ],
+        env,
+        tmp_path,
+    )
     assert (tmp_path / "settled.data").stat().st_size > 0

@@ -1,16 +1,17 @@
 """Post-processor end to end: the shipped snippet, the CLI, frame pairing, and LAMMPS's own virial."""
+
 import argparse
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from hybridgran.dem.cellstate import Cell, cell_state
-from hybridgran.io.dumps import iter_frames
-from hybridgran.errors import InputError
-from hybridgran.io.files import read_csv, read_json
 from hybridgran.cli.postprocess import add_cli
+from hybridgran.dem.cellstate import Cell, cell_state
 from hybridgran.dem.postprocess import COLUMNS, postprocess_dumps
+from hybridgran.errors import InputError
+from hybridgran.io.dumps import iter_frames
+from hybridgran.io.files import read_csv, read_json
 
 SNIPPET = Path(__file__).resolve().parents[1] / "lammps_inputs" / "dump_snippet"
 ATOMS, CONTACTS = SNIPPET / "atoms.dump", SNIPPET / "contacts.dump"
@@ -48,9 +49,25 @@ def test_cli_with_map_and_dt(tmp_path):
     contacts.write_text(contacts.read_text().replace("ITEM: ENTRIES id1 id2 fx", "ITEM: ENTRIES c_pi[1] c_pi[2] fx"))
     parser = argparse.ArgumentParser()
     add_cli(parser.add_subparsers(dest="command"))
-    base = ["postprocess", "--atoms", str(atoms), "--contacts", str(contacts),
-            "--cell", "0", "0.0046", "0", "0.0046", "0.001", "0.0036", "--out", str(tmp_path / "out"),
-            "--map", "id1=c_pi[1]", "id2=c_pi[2]"]
+    base = [
+        "postprocess",
+        "--atoms",
+        str(atoms),
+        "--contacts",
+        str(contacts),
+        "--cell",
+        "0",
+        "0.0046",
+        "0",
+        "0.0046",
+        "0.001",
+        "0.0036",
+        "--out",
+        str(tmp_path / "out"),
+        "--map",
+        "id1=c_pi[1]",
+        "id2=c_pi[2]",
+    ]
     args = parser.parse_args(base)
     with pytest.raises(InputError, match="--dt SECONDS"):
         args.func(args)
@@ -70,12 +87,14 @@ def test_mismatched_frames(tmp_path):
     with pytest.raises(InputError, match="frames do not match: .*timestep 20100, .*shifted.dump timestep 20150"):
         postprocess_dumps(ATOMS, shifted, WHOLE_SNIPPET_BOX, tmp_path, progress=False)
     short = tmp_path / "short.dump"
-    short.write_text(text[:text.index("ITEM: TIME\n", text.index("ITEM: TIME\n") + 1)])  # frame 1 only
+    short.write_text(text[: text.index("ITEM: TIME\n", text.index("ITEM: TIME\n") + 1)])  # frame 1 only
     with pytest.raises(InputError, match="atoms.dump has a frame at timestep 20100 that the other dump lacks"):
         postprocess_dumps(ATOMS, short, WHOLE_SNIPPET_BOX, tmp_path, progress=False)
     stranger = tmp_path / "stranger.dump"
     stranger.write_text(text.replace("\n41 ", "\n4100 ", 1))
-    with pytest.raises(InputError, match=r"timestep 20\d00: contacts reference atom ids not in the atoms frame: \[4100"):
+    with pytest.raises(
+        InputError, match=r"timestep 20\d00: contacts reference atom ids not in the atoms frame: \[4100"
+    ):
         postprocess_dumps(ATOMS, stranger, WHOLE_SNIPPET_BOX, tmp_path, progress=False)
     assert not (tmp_path / "cell_states.csv").exists()
 

@@ -4,6 +4,7 @@ Run directories are built by hand in tmp_path: an "sph", a "lammps" and a "liggg
 one-sided column (80 mm x 60 mm) relaxing to a 25-degree wedge, each with its own output times and a
 tiny packing PNG.
 """
+
 import argparse
 import base64
 import json
@@ -16,10 +17,9 @@ import numpy as np
 import pytest
 
 from hybridgran import cli
-from hybridgran.reporting import html as report
-from hybridgran.errors import InputError
-from hybridgran.column.experiments import (PAPER_ANGLE_OF_REPOSE_DEG, final_height_scaling, runout_scaling)
 from hybridgran.cli.report import add_cli
+from hybridgran.column.experiments import PAPER_ANGLE_OF_REPOSE_DEG, final_height_scaling, runout_scaling
+from hybridgran.errors import InputError
 from hybridgran.reporting.html import build_report, load_run, profile_difference, report_warnings
 
 W0, H0 = 0.08, 0.06  # one-sided column: L0 = W0, a = 0.75
@@ -27,11 +27,17 @@ W0, H0 = 0.08, 0.06  # one-sided column: L0 = W0, a = 0.75
 
 def tiny_png(path, rgb=(200, 30, 30), size=2):
     """A valid size x size RGB PNG written by hand (signature, IHDR, IDAT, IEND)."""
+
     def chunk(tag, data):
         return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
     raw = b"".join(b"\x00" + bytes(rgb) * size for _ in range(size))
-    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", size, size, 8, 2, 0, 0, 0))
-                     + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+    path.write_bytes(
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", size, size, 8, 2, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(raw))
+        + chunk(b"IEND", b"")
+    )
     return path
 
 
@@ -39,8 +45,7 @@ def wedge(x, runout, height, angle_deg=25.0):
     return np.clip(np.minimum(height, (runout - x) * math.tan(math.radians(angle_deg))), 0.0, None)
 
 
-def make_run(root, name, engine, times, runout, height, bin_m, *, scene="one-sided", extra=None,
-             n_maps=1, width=W0):
+def make_run(root, name, engine, times, runout, height, bin_m, *, scene="one-sided", extra=None, n_maps=1, width=W0):
     """A run directory whose profile goes from the column to a wedge ending at ``runout``."""
     d = root / name
     d.mkdir()
@@ -52,11 +57,23 @@ def make_run(root, name, engine, times, runout, height, bin_m, *, scene="one-sid
         h = (1 - s) * column + s * wedge(x, runout, height)
         rows += [f"{float(t)!r},{float(xi)!r},{float(hi)!r}" for xi, hi in zip(x, h)]
     (d / "profiles.csv").write_text("\n".join(rows) + "\n")
-    summary = dict(engine=engine, scene=scene, n_particles=9360, n_steps=60000, t_end_s=float(times[-1]),
-                   wall_time_s=42.0, initial_width_m=width, initial_height_m=H0, runout_m=runout,
-                   final_height_m=height, angle_of_repose_deg=25.0, at_rest=True,
-                   law="hybridgran/data/laws/default_law.json", materials="glass_beads.toml",
-                   versions={"hybridgran": "0.1.0", engine: "test"})
+    summary = dict(
+        engine=engine,
+        scene=scene,
+        n_particles=9360,
+        n_steps=60000,
+        t_end_s=float(times[-1]),
+        wall_time_s=42.0,
+        initial_width_m=width,
+        initial_height_m=H0,
+        runout_m=runout,
+        final_height_m=height,
+        angle_of_repose_deg=25.0,
+        at_rest=True,
+        law="hybridgran/data/laws/default_law.json",
+        materials="glass_beads.toml",
+        versions={"hybridgran": "0.1.0", engine: "test"},
+    )
     summary.update(extra or {})
     (d / "summary.json").write_text(json.dumps(summary))
     for k in range(n_maps):
@@ -68,12 +85,30 @@ def make_run(root, name, engine, times, runout, height, bin_m, *, scene="one-sid
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("collapse_runs")
     return [
-        make_run(root, "sph_run", "sph", np.arange(0, 31) * 0.01, 0.16, 0.050, 1.23e-3,
-                 extra={"spacing_m": 1.23e-3}, n_maps=2),
-        make_run(root, "lammps_run", "lammps", np.arange(0, 18) * 0.02, 0.17, 0.048, 2e-3,
-                 extra={"grain_diameter_m": 2e-3}),
-        make_run(root, "liggghts_run", "liggghts", np.arange(0, 13) * 0.025, 0.15, 0.052, 2e-3,
-                 extra={"grain_diameter_m": 2e-3}),
+        make_run(
+            root,
+            "sph_run",
+            "sph",
+            np.arange(0, 31) * 0.01,
+            0.16,
+            0.050,
+            1.23e-3,
+            extra={"spacing_m": 1.23e-3},
+            n_maps=2,
+        ),
+        make_run(
+            root, "lammps_run", "lammps", np.arange(0, 18) * 0.02, 0.17, 0.048, 2e-3, extra={"grain_diameter_m": 2e-3}
+        ),
+        make_run(
+            root,
+            "liggghts_run",
+            "liggghts",
+            np.arange(0, 13) * 0.025,
+            0.15,
+            0.052,
+            2e-3,
+            extra={"grain_diameter_m": 2e-3},
+        ),
     ]
 
 
@@ -85,6 +120,7 @@ def built(runs, tmp_path_factory):
 
 
 # ---------------------------------------------------------------- profile_difference
+
 
 def test_constant_offset_gives_offset_over_h0():
     x = np.linspace(0.0, 0.1, 51)
@@ -110,7 +146,8 @@ def test_a_profile_is_empty_beyond_its_last_point():
     dx, H = 1e-3, 0.04
     x = (np.arange(20) + 0.5) * dx
     assert profile_difference(x[:10], np.full(10, H), x, np.full(20, H), 0.06) == pytest.approx(
-        H / math.sqrt(2) / 0.06, rel=1e-12)
+        H / math.sqrt(2) / 0.06, rel=1e-12
+    )
 
 
 def test_triangles_against_the_integral():
@@ -121,7 +158,7 @@ def test_triangles_against_the_integral():
     a = np.clip(H0 * (1 - x / L), 0, None)
     b = np.clip(H0 * (1 - x / (2 * L)), 0, None)
     x_e = 1.96 * L
-    integral = H0 ** 2 * L / 12 + 2 * L * H0 ** 2 * (0.5 ** 3 - 0.02 ** 3) / 3
+    integral = H0**2 * L / 12 + 2 * L * H0**2 * (0.5**3 - 0.02**3) / 3
     expected = math.sqrt(integral / x_e) / H0
     assert profile_difference(x, a, x, b, H0) == pytest.approx(expected, rel=1e-3)
     assert expected == pytest.approx(1 / math.sqrt(12), rel=0.02)  # the untruncated value, for scale
@@ -130,8 +167,10 @@ def test_triangles_against_the_integral():
 def test_union_grid_interpolates_different_bin_widths():
     fine = np.linspace(0.0, 0.2, 401)
     coarse = np.linspace(0.0, 0.2, 41)
+
     def f(x):  # piecewise linear, kinks at x = 0.05 and 0.15, nodes of both grids
         return np.clip(0.05 * (0.15 - x) / 0.1, 0.0, 0.05)
+
     assert profile_difference(fine, f(fine), coarse, f(coarse), H0) < 1e-12
     assert profile_difference(coarse, f(coarse), fine, f(fine) + 0.003, H0) == pytest.approx(0.05, rel=0.02)
 
@@ -155,6 +194,7 @@ def test_profile_difference_rejects_bad_input():
 
 # ---------------------------------------------------------------- scalings
 
+
 def test_lube_runout_scaling_branches():
     assert runout_scaling(1.0)[0] == pytest.approx(1.2)
     assert runout_scaling(2.0)[0] == pytest.approx(2.4)
@@ -167,7 +207,7 @@ def test_lube_runout_scaling_branches():
 
 def test_lube_final_height_scaling_branches():
     assert final_height_scaling(0.75)[0] == pytest.approx(0.75)
-    assert final_height_scaling(2.0)[0] == pytest.approx(2 ** 0.4)
+    assert final_height_scaling(2.0)[0] == pytest.approx(2**0.4)
     assert final_height_scaling(32.0)[0] == pytest.approx(4.0)
     _, source = final_height_scaling(1.0)
     assert "Phys. Rev. E 72, 041301" in source and "a^(2/5)" in source and "1.15" in source
@@ -241,10 +281,27 @@ def test_report_numbers(runs, built):
 
 def test_mixed_sidedness_is_warned_and_uses_half_width(tmp_path):
     one = make_run(tmp_path, "one", "sph", [0.0, 0.1, 0.2], 0.16, 0.05, 1.23e-3)
-    geometry = {"kind": "two-sided", "origin_x_m": 0.04, "direction": 1, "initial_width_m": 0.02,
-                "initial_height_m": H0, "bin_width_m": 2e-3}  # as hybridgran.column.output writes it
-    two = make_run(tmp_path, "two", "lammps", [0.0, 0.1, 0.2], 0.09, 0.05, 2e-3, scene="my_bed.toml",
-                   extra={"grain_diameter_m": 2e-3, "geometry": geometry}, width=0.02, n_maps=0)
+    geometry = {
+        "kind": "two-sided",
+        "origin_x_m": 0.04,
+        "direction": 1,
+        "initial_width_m": 0.02,
+        "initial_height_m": H0,
+        "bin_width_m": 2e-3,
+    }  # as hybridgran.column.output writes it
+    two = make_run(
+        tmp_path,
+        "two",
+        "lammps",
+        [0.0, 0.1, 0.2],
+        0.09,
+        0.05,
+        2e-3,
+        scene="my_bed.toml",
+        extra={"grain_diameter_m": 2e-3, "geometry": geometry},
+        width=0.02,
+        n_maps=0,
+    )
     path = build_report([one, two], tmp_path / "out")
     text = path.read_text()
     assert 'id="warnings"' in text and "One-sided and two-sided runs are mixed" in text
@@ -257,15 +314,18 @@ def test_mixed_sidedness_is_warned_and_uses_half_width(tmp_path):
     assert "geometry.kind" in text  # provenance shows the nested geometry
 
 
-@pytest.mark.parametrize("extra, two_sided, warning", [
-    ({}, False, None),                                              # scene "one-sided"
-    ({"scene": "two_sided"}, True, None),
-    ({"scene": "bed.toml"}, False, "assumed one-sided"),
-    ({"sides": "two-sided", "scene": "bed.toml"}, True, None),
-    ({"aspect_ratio": H0 / (2 * W0)}, False, "initial_width_m must be L0"),
-    ({"at_rest": False}, False, "not at rest"),
-    ({"angle_of_repose_deg": None}, False, "angle_of_repose_deg is null"),
-])
+@pytest.mark.parametrize(
+    "extra, two_sided, warning",
+    [
+        ({}, False, None),  # scene "one-sided"
+        ({"scene": "two_sided"}, True, None),
+        ({"scene": "bed.toml"}, False, "assumed one-sided"),
+        ({"sides": "two-sided", "scene": "bed.toml"}, True, None),
+        ({"aspect_ratio": H0 / (2 * W0)}, False, "initial_width_m must be L0"),
+        ({"at_rest": False}, False, "not at rest"),
+        ({"angle_of_repose_deg": None}, False, "angle_of_repose_deg is null"),
+    ],
+)
 def test_sidedness_and_warnings(tmp_path, extra, two_sided, warning):
     run = load_run(make_run(tmp_path, "r", "sph", [0.0, 0.2], 0.16, 0.05, 2e-3, extra=extra))
     assert run.two_sided is two_sided and run.L0_m == W0
@@ -302,16 +362,19 @@ def _break(tmp_path, how):
     return d
 
 
-@pytest.mark.parametrize("how, file, what", [
-    ("no summary", "summary.json", "missing"),
-    ("bad json", "summary.json", "not valid JSON"),
-    ("missing field", "summary.json", "runout_m"),
-    ("no grain size", "summary.json", "grain_diameter_m"),
-    ("unknown engine", "summary.json", "yade"),
-    ("no profiles", "profiles.csv", "missing"),
-    ("missing column", "profiles.csv", "height_m"),
-    ("bad number", "profiles.csv", "line 2"),
-])
+@pytest.mark.parametrize(
+    "how, file, what",
+    [
+        ("no summary", "summary.json", "missing"),
+        ("bad json", "summary.json", "not valid JSON"),
+        ("missing field", "summary.json", "runout_m"),
+        ("no grain size", "summary.json", "grain_diameter_m"),
+        ("unknown engine", "summary.json", "yade"),
+        ("no profiles", "profiles.csv", "missing"),
+        ("missing column", "profiles.csv", "height_m"),
+        ("bad number", "profiles.csv", "line 2"),
+    ],
+)
 def test_bad_inputs_name_the_file(tmp_path, how, file, what):
     d = _break(tmp_path, how)
     with pytest.raises(InputError) as err:
@@ -342,4 +405,3 @@ def test_cli_passes_dirs_and_prints_the_report_path(runs, tmp_path, capsys, monk
     assert args.func(args) == 0
     assert calls == [(list(runs[:2]), tmp_path / "r")]
     assert capsys.readouterr().out.strip() == str(tmp_path / "r" / "report.html")
-

@@ -1,10 +1,11 @@
 """Scene files: the built-in scenes, overrides, and clear errors for bad input."""
+
 import json
 
 import pytest
 
-from hybridgran.errors import InputError
 from hybridgran.config.scene import DEM_FIELDS, SCHEMA, builtin_scenes, load_scene
+from hybridgran.errors import InputError
 
 
 def test_builtin_scenes_are_the_paper_bed():
@@ -22,8 +23,9 @@ def test_builtin_scenes_are_the_paper_bed():
 
 
 def test_overrides_from_set_strings_and_dict():
-    sc = load_scene("one-sided", ["sph.spacing_m=0.004", "walls.remove=[]", "physics.kinetic_stress=false",
-                                  "physics.dimension=2"])
+    sc = load_scene(
+        "one-sided", ["sph.spacing_m=0.004", "walls.remove=[]", "physics.kinetic_stress=false", "physics.dimension=2"]
+    )
     assert sc.spacing_m == 0.004 and sc.kind == "static" and sc.physics["kinetic_stress"] is False
     sc = load_scene("two-sided", {"column.width_m": 0.04})
     assert sc.width_m == 0.04
@@ -52,15 +54,18 @@ def test_a_minimal_file_gets_the_defaults(tmp_path):
     assert sc.name == "scene" and sc.removed_walls == ("right",) and sc.sph["hfac"] == 1.3
 
 
-@pytest.mark.parametrize("width, spacing, extra, field", [
-    (0.05, 0.005, "typo_key = 1", "sph.typo_key"),
-    (-0.05, 0.005, "", "column.width_m"),
-    (0.05, 0.04, "", "sph.spacing_m"),
-    (0.05, 0.005, "dt_factor = -1.0", "sph.dt_factor"),
-    (0.05, 0.005, "[walls]\nremove = ['front']", "walls.remove"),
-    (0.05, 0.005, "[physics]\ndimension = 4", "physics.dimension"),
-    (0.05, 0.005, "[physics]\ninitial_packing = 0.9", "physics.initial_packing"),
-])
+@pytest.mark.parametrize(
+    "width, spacing, extra, field",
+    [
+        (0.05, 0.005, "typo_key = 1", "sph.typo_key"),
+        (-0.05, 0.005, "", "column.width_m"),
+        (0.05, 0.04, "", "sph.spacing_m"),
+        (0.05, 0.005, "dt_factor = -1.0", "sph.dt_factor"),
+        (0.05, 0.005, "[walls]\nremove = ['front']", "walls.remove"),
+        (0.05, 0.005, "[physics]\ndimension = 4", "physics.dimension"),
+        (0.05, 0.005, "[physics]\ninitial_packing = 0.9", "physics.initial_packing"),
+    ],
+)
 def test_bad_scene_files_name_the_field(tmp_path, width, spacing, extra, field):
     with pytest.raises(InputError, match=field.replace(".", r"\.")):
         load_scene(write(tmp_path, BASE.format(width=width, spacing=spacing, extra=extra)))

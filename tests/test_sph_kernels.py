@@ -1,4 +1,5 @@
 """Kernel normalisation and gradient consistency of the SPH discretisation; the neighbour table."""
+
 import math
 
 import numpy as np
@@ -7,8 +8,16 @@ from scipy.integrate import quad
 
 from hybridgran.sph.kernels import equations2d as eq
 from hybridgran.sph.kernels.neighbours import NeighbourList
-from hybridgran.sph.kernels.smoothing import (SUPPORT, dw2, dw3, support_factor, w2, w3, wendland2_gradient_factor,
-                                      wendland3_gradient_factor)
+from hybridgran.sph.kernels.smoothing import (
+    SUPPORT,
+    dw2,
+    dw3,
+    support_factor,
+    w2,
+    w3,
+    wendland2_gradient_factor,
+    wendland3_gradient_factor,
+)
 
 
 @pytest.mark.parametrize("h", [1e-3, 0.37])
@@ -26,8 +35,8 @@ def test_derivative_matches_finite_difference():
         assert dw2(r, h) == pytest.approx((w2(r + eps, h) - w2(r - eps, h)) / (2 * eps), rel=1e-5)
         assert dw3(r, h) == pytest.approx((w3(r + eps, h) - w3(r - eps, h)) / (2 * eps), rel=1e-5)
         t = support_factor(r * r, 1.0 / h)  # the branch-free pair loops' form
-        assert wendland2_gradient_factor(h) * t ** 3 * r == pytest.approx(dw2(r, h), rel=1e-12)
-        assert wendland3_gradient_factor(h) * t ** 3 * r == pytest.approx(dw3(r, h), rel=1e-12)
+        assert wendland2_gradient_factor(h) * t**3 * r == pytest.approx(dw2(r, h), rel=1e-12)
+        assert wendland3_gradient_factor(h) * t**3 * r == pytest.approx(dw3(r, h), rel=1e-12)
     assert w2(2.0 * h, h) == 0.0 and dw2(2.0 * h, h) == 0.0
     assert support_factor((2.0 * h) ** 2, 1.0 / h) == 0.0 and support_factor((2.5 * h) ** 2, 1.0 / h) == 0.0
 
@@ -68,14 +77,14 @@ def test_neighbour_table_matches_brute_force_and_grows():
     assert nl.capacity > 4  # it overflowed and was enlarged, not truncated
     expect = brute_force(pos, 300, nl.r_list)
     for i in range(len(pos)):
-        assert set(nl.nbr[i, :nl.nnb[i]].tolist()) == expect[i]
+        assert set(nl.nbr[i, : nl.nnb[i]].tolist()) == expect[i]
     assert not nl.needs_rebuild(pos, 300)
     # particle 7 past the displacement bound (0.42 mm > the skin): kept exactly while no pair within
     # the support is missing from its row, rebuilt once one is
-    row_7 = set(nl.nbr[7, :nl.nnb[7]].tolist())
+    row_7 = set(nl.nbr[7, : nl.nnb[7]].tolist())
     moved = pos.copy()
     for step in range(1, 40):
-        moved[7] = pos[7] - step * 0.3e-3          # towards the middle of the box
+        moved[7] = pos[7] - step * 0.3e-3  # towards the middle of the box
         missing = bool(brute_force(moved, 300, nl.r_support)[7] - row_7)
         assert nl.needs_rebuild(moved, 300) == missing
         if missing:
@@ -133,14 +142,14 @@ def test_stale_kernel_cache_is_dropped_when_a_source_changes(tmp_path, monkeypat
     from hybridgran import jit
 
     cache = tmp_path / "__pycache__"
-    assert jit.drop_stale_cache([cache])            # no stamp yet: emptied, stamped
+    assert jit.drop_stale_cache([cache])  # no stamp yet: emptied, stamped
     (cache / "equations2d.kernel-1.py311.nbi").write_text("x")
-    assert not jit.drop_stale_cache([cache])        # sources unchanged: kept
+    assert not jit.drop_stale_cache([cache])  # sources unchanged: kept
     assert (cache / "equations2d.kernel-1.py311.nbi").exists()
     changed = tmp_path / "law.py"
     changed.write_text("# a changed callee\n")
     monkeypatch.setattr(jit, "_SOURCES", jit._SOURCES + [changed])
-    assert jit.drop_stale_cache([cache])            # a callee changed: cache emptied
+    assert jit.drop_stale_cache([cache])  # a callee changed: cache emptied
     assert not (cache / "equations2d.kernel-1.py311.nbi").exists()
 
 
@@ -151,14 +160,16 @@ def test_a_stress_free_particle_cannot_pass_through_the_floor():
     vel = np.array([[2.0, -1.0]])
     acc = np.array([[0.0, -9.81]])
     guard = np.array([0.0, 0.1, 0.25e-3, -np.inf, np.inf, 0.07])
-    eq.kick_drift_2d(np.arange(n), 1e-3, acc, vel, pos, np.full(1, 1500.0), np.zeros((1, 4)), np.zeros((1, 3)),
-                     0.5, 0.0, 0.0, guard)
+    eq.kick_drift_2d(
+        np.arange(n), 1e-3, acc, vel, pos, np.full(1, 1500.0), np.zeros((1, 4)), np.zeros((1, 3)), 0.5, 0.0, 0.0, guard
+    )
     assert pos[0, 1] == pytest.approx(0.25e-3) and vel[0, 1] == 0.0
     assert vel[0, 0] == pytest.approx(2.0 - 0.5 * (1.0 + 9.81e-3))  # Coulomb on the normal impulse
     pos = np.array([[0.2, 0.0004]])  # beyond the floor's end: falls
     vel = np.array([[0.0, -1.0]])
-    eq.kick_drift_2d(np.arange(n), 1e-3, acc, vel, pos, np.full(1, 1500.0), np.zeros((1, 4)), np.zeros((1, 3)),
-                     0.5, 0.0, 0.0, guard)
+    eq.kick_drift_2d(
+        np.arange(n), 1e-3, acc, vel, pos, np.full(1, 1500.0), np.zeros((1, 4)), np.zeros((1, 3)), 0.5, 0.0, 0.0, guard
+    )
     assert pos[0, 1] < 0.0
 
 
@@ -194,8 +205,12 @@ def test_the_one_pass_state_check_agrees_with_the_detailed_scan(dim):
     rng = np.random.default_rng(3)
     n = 200
     bounds = (-0.1, 0.3, -0.01, 0.2)
-    base = {"pos": rng.uniform(0.0, 0.1, (n, dim)), "vel": rng.normal(0.0, 0.1, (n, dim)),
-            "sig_s": rng.normal(0.0, 50.0, (n, 4 if dim == 2 else 6)), "acc": rng.normal(0.0, 5.0, (n, dim))}
+    base = {
+        "pos": rng.uniform(0.0, 0.1, (n, dim)),
+        "vel": rng.normal(0.0, 0.1, (n, dim)),
+        "sig_s": rng.normal(0.0, 50.0, (n, 4 if dim == 2 else 6)),
+        "acc": rng.normal(0.0, 5.0, (n, dim)),
+    }
     cases = [(name, -1, value) for name in base for value in (np.nan, np.inf, -np.inf)]
     cases += [("vel", 0, 20.0), ("pos", 0, 0.5), ("pos", -1, -0.05)]
     for case in [None, *cases]:

@@ -1,5 +1,6 @@
 """The law inside the SPH kernels: the Numba evaluation equals the Law object's, and the
 hypoelastic-plastic update reproduces the law in monotonic shear."""
+
 import math
 
 import numpy as np
@@ -7,9 +8,16 @@ import pytest
 
 from hybridgran.constitutive.kernels import law_coefficients, law_stress
 from hybridgran.constitutive.lawfile import Law
-from hybridgran.sph.kernels.constitutive import (Kinetic, QuasiStatic, collisional_pressure_viscosity,
-                                         elastic_moduli_table, mobilised_friction, moduli_at,
-                                         packing_factor, quasi_static_update_2d)
+from hybridgran.sph.kernels.constitutive import (
+    Kinetic,
+    QuasiStatic,
+    collisional_pressure_viscosity,
+    elastic_moduli_table,
+    mobilised_friction,
+    moduli_at,
+    packing_factor,
+    quasi_static_update_2d,
+)
 
 
 @pytest.fixture(scope="module")
@@ -69,8 +77,7 @@ def shear(law, gamma_end, n=4000, p0=1000.0, rho=1500.0):
     rate, dt = 1.0, gamma_end / n
     out = []
     for _ in range(n):
-        quasi_static_update_2d(0, 0.0, 0.5 * rate, 0.5 * rate, 0.0, dt, sig, strain, e_acc, rhoa,
-                               law.arrays, qs, table)
+        quasi_static_update_2d(0, 0.0, 0.5 * rate, 0.5 * rate, 0.0, dt, sig, strain, e_acc, rhoa, law.arrays, qs, table)
         out.append((abs(strain[0, 3]), abs(sig[0, 3]), sig[0, :3].mean()))
     return np.array(out), sig, e_acc, rhoa
 
@@ -119,13 +126,13 @@ def test_tension_cut_off(law):
 def test_packing_factor():
     qs = QuasiStatic(1350.0, 1550.0, 1.0, 0.523, 6.0, 2500.0, 1350.0, 5.0)
     assert packing_factor(0.6, qs) == 1.0
-    assert packing_factor(0.523 * 0.9, qs) == pytest.approx(0.9 ** 6)
+    assert packing_factor(0.523 * 0.9, qs) == pytest.approx(0.9**6)
 
 
 def test_collisional_stress_is_small_and_grows_with_shear_rate():
     kin = Kinetic(2e-4, 0.9, 2500.0, 0.64)
     assert collisional_pressure_viscosity(0.6, 0.0, kin) == (0.0, 0.0)
-    p1, mu1 = collisional_pressure_viscosity(0.6, 50.0, kin)   # shear rate 10 /s
+    p1, mu1 = collisional_pressure_viscosity(0.6, 50.0, kin)  # shear rate 10 /s
     p2, mu2 = collisional_pressure_viscosity(0.6, 5000.0, kin)  # 100 /s
     assert 0 < p1 < 1.0 and 0 < mu1 < 0.1  # far below the ~100-1000 Pa quasi-static stress
     assert p2 == pytest.approx(100 * p1) and mu2 == pytest.approx(10 * mu1)  # Bagnold scaling
@@ -156,6 +163,19 @@ def test_contact_loss_below_phi_c(law):
     for _ in range(100):
         for sign in (-1.0, 1.0, 1.0, -1.0):
             for _ in range(10):
-                quasi_static_update_2d(0, sign * rate, 0.0, 0.0, sign * rate, amp / (20 * rate), sig, strain,
-                                       e_acc, rho, law.arrays, qs, table)
+                quasi_static_update_2d(
+                    0,
+                    sign * rate,
+                    0.0,
+                    0.0,
+                    sign * rate,
+                    amp / (20 * rate),
+                    sig,
+                    strain,
+                    e_acc,
+                    rho,
+                    law.arrays,
+                    qs,
+                    table,
+                )
     assert sig[0, :3].mean() < 2 * a1 * amp

@@ -1,18 +1,17 @@
 """The engine-neutral collapse outputs (hybridgran.column.output) on hand-built particle sets,
 and the ``collapse`` subcommand's front door."""
+
 import argparse
 import json
 
 import numpy as np
 import pytest
 
-from hybridgran.io.runfolder import SUMMARY_SCHEMA
-
 from hybridgran.column.geometry import CollapseGeometry
-from hybridgran.column.output import (PACKING_RANGE, CollapseRecorder,
-                                        half_profiles, surface_profile)
+from hybridgran.column.output import PACKING_RANGE, CollapseRecorder, half_profiles, surface_profile
 from hybridgran.errors import InputError
 from hybridgran.io.files import read_csv
+from hybridgran.io.runfolder import SUMMARY_SCHEMA
 
 
 def heap(slope_deg, length, spacing, x0=0.0, sign=1):
@@ -46,8 +45,16 @@ def test_profile_and_deposit_of_a_known_heap(tmp_path):
     assert dep["angle_of_repose_deg"] == pytest.approx(30.0, abs=1.5)
     assert dep["runout_m"] == pytest.approx(0.1, abs=3 * s)
     assert dep["final_height_m"] == pytest.approx(0.1 * np.tan(np.radians(30)), abs=2 * s)
-    summary = rec.finish({"scene": "hand-built", "n_particles": len(pts), "n_steps": 0, "t_end_s": 0.5,
-                          "wall_time_s": 0.0, "at_rest": True})
+    summary = rec.finish(
+        {
+            "scene": "hand-built",
+            "n_particles": len(pts),
+            "n_steps": 0,
+            "t_end_s": 0.5,
+            "wall_time_s": 0.0,
+            "at_rest": True,
+        }
+    )
     assert set(SUMMARY_SCHEMA) <= set(summary)
     prof = read_csv(tmp_path / "profiles.csv")
     assert list(prof) == ["time_s", "x_m", "height_m"] and np.all(prof["time_s"] == 0.5)
@@ -60,7 +67,7 @@ def test_two_sided_folds_both_halves_by_the_larger_height(tmp_path):
     g = CollapseGeometry.for_box(["left", "right"], 0.08, 0.05, s)
     xc, h = surface_profile(g, np.vstack([left, right]), 0.5 * s)
     _, hm, hp = half_profiles(g, np.vstack([left, right]), 0.5 * s, xc[-1] + 0.5 * s)
-    np.testing.assert_allclose(h[:len(hm)], np.maximum(hm, hp)[:len(h)])
+    np.testing.assert_allclose(h[: len(hm)], np.maximum(hm, hp)[: len(h)])
     assert hm[10] > hp[10]  # the steeper left half is higher near the centre
     rec = CollapseRecorder(tmp_path, g, engine="test", vtu=False, figures=False)
     rec.add_frame(0.0, np.vstack([left, right]), 0.5 * s)
@@ -80,9 +87,15 @@ def test_vtu_series_figures_and_no_nan(tmp_path):
     rec = CollapseRecorder(tmp_path, g, engine="test")
     rng = np.random.default_rng(1)
     for t in (0.0, 0.01, 0.05):
-        rec.add_frame(t, np.column_stack([pts[:, 0], np.zeros(n), pts[:, 1]]), 0.5 * s,
-                      velocity=rng.normal(size=(n, 3)), packing=rng.uniform(*PACKING_RANGE, n),
-                      stress=rng.normal(size=(n, 6)), strain=rng.normal(size=(n, 6)))
+        rec.add_frame(
+            t,
+            np.column_stack([pts[:, 0], np.zeros(n), pts[:, 1]]),
+            0.5 * s,
+            velocity=rng.normal(size=(n, 3)),
+            packing=rng.uniform(*PACKING_RANGE, n),
+            stress=rng.normal(size=(n, 6)),
+            strain=rng.normal(size=(n, 6)),
+        )
     with pytest.raises(ValueError, match="stress"):
         rec.add_frame(0.1, pts, 0.5 * s, stress=np.full((n, 6), np.nan))
     rec.finish({"scene": "x"})
@@ -105,11 +118,15 @@ def cli(argv):
 
 def test_cli_collapse_runs_a_scene_file(tmp_path, capsys):
     scene = tmp_path / "tiny.toml"
-    scene.write_text("[column]\nwidth_m = 0.03\nheight_m = 0.03\n[domain]\nlength_m = 0.12\n"
-                     "[sph]\nspacing_m = 0.005\nt_end_s = 0.2\n[output]\nvtu = false\nfigures = false\n")
+    scene.write_text(
+        "[column]\nwidth_m = 0.03\nheight_m = 0.03\n[domain]\nlength_m = 0.12\n"
+        "[sph]\nspacing_m = 0.005\nt_end_s = 0.2\n[output]\nvtu = false\nfigures = false\n"
+    )
     out = tmp_path / "out"
-    assert cli(["collapse", "--scene", str(scene), "--out", str(out), "--quiet",
-                "--set", "physics.kinetic_stress=false"]) == 0
+    assert (
+        cli(["collapse", "--scene", str(scene), "--out", str(out), "--quiet", "--set", "physics.kinetic_stress=false"])
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert summary["engine"] == "sph" and summary["scene"] == "tiny" and summary["n_particles"] == 36
     assert summary["scene_values"]["physics"]["kinetic_stress"] is False

@@ -2,18 +2,23 @@
 pair sum and momentum conservation, the corrected gradient, the law
 update against its plane-strain form, a bed at rest (weight without wall friction, Janssen
 screening with it: the front/back walls are boundaries here), two-sided symmetry."""
+
 import dataclasses
 
 import numpy as np
 import pytest
 
-from hybridgran.errors import InputError
-from hybridgran.constitutive.lawfile import Law
 from hybridgran.config.materials import load_materials
 from hybridgran.config.scene import load_scene
+from hybridgran.constitutive.lawfile import Law
+from hybridgran.errors import InputError
 from hybridgran.sph.kernels import equations3d as eq3
-from hybridgran.sph.kernels.constitutive import (QuasiStatic, elastic_moduli_table, quasi_static_update_2d,
-                                         quasi_static_update_3d)
+from hybridgran.sph.kernels.constitutive import (
+    QuasiStatic,
+    elastic_moduli_table,
+    quasi_static_update_2d,
+    quasi_static_update_3d,
+)
 from hybridgran.sph.kernels.neighbours import IMAGE_SHIFT, INDEX_MASK, NeighbourList, approach_bound
 from hybridgran.sph.kernels.smoothing import SUPPORT
 from hybridgran.sph.run import Run
@@ -21,10 +26,18 @@ from hybridgran.sph.run import Run
 # an isotropic lattice (2 mm in plane, 6 mm / 3 layers across): the uncorrected SPH divergence of the
 # momentum equation is exact for a linear stress only on such a lattice (the paper's 1.23 x 1.67 mm
 # lattice carries its weight to 1.3 %, a 2 x 1.67 mm one to 6.5 %)
-BED = {"column.width_m": 0.03, "column.height_m": 0.03, "column.depth_m": 0.006, "sph.spacing_m": 0.002,
-       "walls.remove": [],
-       "physics.dimension": 3, "physics.settle_time_s": 0.06, "sph.t_end_s": 0.02,
-       "output.vtu": False, "output.figures": False}
+BED = {
+    "column.width_m": 0.03,
+    "column.height_m": 0.03,
+    "column.depth_m": 0.006,
+    "sph.spacing_m": 0.002,
+    "walls.remove": [],
+    "physics.dimension": 3,
+    "physics.settle_time_s": 0.06,
+    "sph.t_end_s": 0.02,
+    "output.vtu": False,
+    "output.figures": False,
+}
 
 
 def lattice(nx, ny, nz, s, sy):
@@ -38,7 +51,7 @@ def test_mirror_neighbours_match_brute_force():
     pos = np.column_stack([rng.uniform(0, 0.02, 400), rng.uniform(0, depth, 400), rng.uniform(0, 0.02, 400)])
     nl = NeighbourList(2.5e-3, 0.5e-3, capacity=8, mirror_depth=depth).build(pos, 400)
     for i in range(0, 400, 7):
-        got = {(int(e & INDEX_MASK), int(e >> IMAGE_SHIFT)) for e in nl.nbr[i, :nl.nnb[i]]}
+        got = {(int(e & INDEX_MASK), int(e >> IMAGE_SHIFT)) for e in nl.nbr[i, : nl.nnb[i]]}
         want = set()
         for img, y in enumerate((pos[:, 1], -pos[:, 1], 2 * depth - pos[:, 1])):
             d = np.sqrt((pos[i, 0] - pos[:, 0]) ** 2 + (pos[i, 1] - y) ** 2 + (pos[i, 2] - pos[:, 2]) ** 2)
@@ -46,13 +59,15 @@ def test_mirror_neighbours_match_brute_force():
         assert got == want
 
 
-
 def _pairs_within(pos, r, depth, n_moving):
     """Every (i, j, image) closer than r, by brute force (the table's definition, dummies included)."""
     out = set()
     for img, y in enumerate((pos[:, 1], -pos[:, 1], 2 * depth - pos[:, 1])):
-        d = np.sqrt((pos[:, None, 0] - pos[None, :, 0]) ** 2 + (pos[:, None, 1] - y[None, :]) ** 2
-                    + (pos[:, None, 2] - pos[None, :, 2]) ** 2)
+        d = np.sqrt(
+            (pos[:, None, 0] - pos[None, :, 0]) ** 2
+            + (pos[:, None, 1] - y[None, :]) ** 2
+            + (pos[:, None, 2] - pos[None, :, 2]) ** 2
+        )
         for i, j in zip(*np.nonzero(d < r)):
             if (img == 0 and i == j) or (i >= n_moving and (j >= n_moving or img > 0)):
                 continue
@@ -67,9 +82,10 @@ def test_exact_validity_check_keeps_a_table_only_while_it_covers_every_pair(stre
     rng = np.random.default_rng(11)
     depth, support, skin = 5e-3, 2.5e-3, 0.5e-3
     n, n_wall = 300, 40
-    pos = np.column_stack([rng.uniform(0, 0.02, n + n_wall), rng.uniform(0, depth, n + n_wall),
-                           rng.uniform(0, 0.02, n + n_wall)])
-    pos[n:, 2] = -0.5e-3                                   # a row of fixed points under the bed
+    pos = np.column_stack(
+        [rng.uniform(0, 0.02, n + n_wall), rng.uniform(0, depth, n + n_wall), rng.uniform(0, 0.02, n + n_wall)]
+    )
+    pos[n:, 2] = -0.5e-3  # a row of fixed points under the bed
     nl = NeighbourList(support, skin, mirror_depth=depth).build(pos, n)
     # a stream moves together (the bound trips, the table stays right); or particles scatter
     movers = np.nonzero(pos[:n, 2] > 0.014)[0]
@@ -83,7 +99,9 @@ def test_exact_validity_check_keeps_a_table_only_while_it_covers_every_pair(stre
         if nl.needs_rebuild(pos, n):
             nl.build(pos, n)
             continue
-        listed = {(i, int(e & INDEX_MASK), int(e >> IMAGE_SHIFT)) for i in range(len(pos)) for e in nl.nbr[i, :nl.nnb[i]]}
+        listed = {
+            (i, int(e & INDEX_MASK), int(e >> IMAGE_SHIFT)) for i in range(len(pos)) for e in nl.nbr[i, : nl.nnb[i]]
+        }
         assert _pairs_within(pos, support, depth, n) <= listed
         kept_past_bound += approach_bound(pos[:n], nl.anchor, True) > skin
     assert kept_past_bound > 0 if stream else True
@@ -97,18 +115,44 @@ def _momentum_setup(n=1500, seed=5):
     nl = NeighbourList(SUPPORT * h, 0.3 * h, mirror_depth=depth).build(pos, n)
     sig = rng.normal(0.0, 200.0, (n, 6))
     sig[:, :3] += 500.0
-    state = dict(pos=pos, vel=rng.normal(0.0, 0.05, (n, 3)), rho=rng.uniform(1400.0, 1600.0, n),
-                 mass=rng.uniform(2e-6, 3e-6, n), sig=sig, art=-rng.uniform(0.0, 0.05, (n, 3)),
-                 c=rng.uniform(5.0, 9.0, n))
+    state = dict(
+        pos=pos,
+        vel=rng.normal(0.0, 0.05, (n, 3)),
+        rho=rng.uniform(1400.0, 1600.0, n),
+        mass=rng.uniform(2e-6, 3e-6, n),
+        sig=sig,
+        art=-rng.uniform(0.0, 0.05, (n, 3)),
+        c=rng.uniform(5.0, 9.0, n),
+    )
     return state, nl, h, depth
 
 
 def _accelerations(state, nl, h, depth, alpha, any_art):
     n = len(state["pos"])
     acc, push = np.empty((n, 3)), np.empty((n, 4))
-    eq3.accelerations_3d(state["pos"], state["vel"], state["rho"], state["mass"], state["sig"], state["art"],
-                         state["c"], np.arange(n), nl.nbr, nl.nnb, np.full(n, -1), h, 1e4,
-                         depth, alpha, 0.0, 0.0, -9.81, any_art, acc, push)
+    eq3.accelerations_3d(
+        state["pos"],
+        state["vel"],
+        state["rho"],
+        state["mass"],
+        state["sig"],
+        state["art"],
+        state["c"],
+        np.arange(n),
+        nl.nbr,
+        nl.nnb,
+        np.full(n, -1),
+        h,
+        1e4,
+        depth,
+        alpha,
+        0.0,
+        0.0,
+        -9.81,
+        any_art,
+        acc,
+        push,
+    )
     return acc, push
 
 
@@ -183,8 +227,9 @@ def test_corrected_gradient_is_exact_for_a_linear_in_plane_field_at_the_mirrors(
     """u = (a x + b z, 0, c x + d z) is symmetric under the front/back reflections, so the mirrors
     must make the gradient exact in every depth layer, the wall layers included."""
     a, b, c, d = 0.3, -1.2, 0.7, -0.4
-    grad, inner, _ = _gradient(lambda p: np.column_stack([a * p[:, 0] + b * p[:, 2], 0 * p[:, 0],
-                                                         c * p[:, 0] + d * p[:, 2]]))
+    grad, inner, _ = _gradient(
+        lambda p: np.column_stack([a * p[:, 0] + b * p[:, 2], 0 * p[:, 0], c * p[:, 0] + d * p[:, 2]])
+    )
     want = np.array([a, 0, b, 0, 0, 0, c, 0, d])
     np.testing.assert_allclose(grad[inner], np.broadcast_to(want, grad[inner].shape), atol=1e-9)
 
@@ -231,15 +276,18 @@ def test_3d_update_equals_plane_strain_update_for_in_plane_motion():
 
 
 def settled(mu_wall):
-    run = Run(load_scene("one-sided", BED), materials=dataclasses.replace(load_materials(), wall_friction=mu_wall),
-              progress=False)
+    run = Run(
+        load_scene("one-sided", BED),
+        materials=dataclasses.replace(load_materials(), wall_friction=mu_wall),
+        progress=False,
+    )
     run.settle()
     return run
 
 
 def interior(run, margin=3):
     p, s = run.p, run.setup.spacing
-    x, z = p.pos[:p.nf, 0], p.pos[:p.nf, 2]
+    x, z = p.pos[: p.nf, 0], p.pos[: p.nf, 2]
     top = z.max() + 0.5 * s
     width = run.scene.lattice[0] * s
     return (x > margin * s) & (x < width - margin * s) & (z > margin * s) & (z < top - margin * s), z, top
@@ -249,13 +297,13 @@ def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest():
     run = settled(0.0)
     sel, z, top = interior(run)
     p = run.p
-    ref = p.rho[:p.nf].mean() * run.setup.gravity * (top - z)
-    err = np.abs(p.sig_s[:p.nf, 2] - ref)[sel] / ref[sel]
+    ref = p.rho[: p.nf].mean() * run.setup.gravity * (top - z)
+    err = np.abs(p.sig_s[: p.nf, 2] - ref)[sel] / ref[sel]
     assert sel.sum() > 30 and err.max() < 0.15 and err.mean() < 0.05
-    mass0 = p.mass[:p.nf].sum()
+    mass0 = p.mass[: p.nf].sum()
     run.collapse()
-    assert run.p.mass[:run.p.nf].sum() == mass0
-    assert np.abs(run.p.vel[:run.p.nf]).max() < 1e-3  # m/s; free fall over 0.02 s: 0.2 m/s
+    assert run.p.mass[: run.p.nf].sum() == mass0
+    assert np.abs(run.p.vel[: run.p.nf]).max() < 1e-3  # m/s; free fall over 0.02 s: 0.2 m/s
 
 
 def test_front_and_back_walls_give_janssen_screening():
@@ -265,26 +313,34 @@ def test_front_and_back_walls_give_janssen_screening():
     run = settled(0.5)
     sel, z, top = interior(run, margin=2)
     p = run.p
-    szz = p.sig_s[:p.nf, 2]
-    k = np.median(p.sig_s[:p.nf, 1][sel] / szz[sel])
+    szz = p.sig_s[: p.nf, 2]
+    k = np.median(p.sig_s[: p.nf, 1][sel] / szz[sel])
     lam = run.scene.depth_m / (2 * 0.5 * k)
-    ref = p.rho[:p.nf].mean() * run.setup.gravity * lam * (1 - np.exp(-(top - z) / lam))
+    ref = p.rho[: p.nf].mean() * run.setup.gravity * lam * (1 - np.exp(-(top - z) / lam))
     deep = sel & (top - z > 1.5 * lam)
     assert deep.sum() > 10
     assert np.median(szz[deep] / ref[deep]) == pytest.approx(1.0, abs=0.15)
-    assert np.median(szz[deep] / (p.rho[:p.nf].mean() * 9.81 * (top - z[deep]))) < 0.6  # screened
+    assert np.median(szz[deep] / (p.rho[: p.nf].mean() * 9.81 * (top - z[deep]))) < 0.6  # screened
 
 
 def test_two_sided_collapse_stays_symmetric():
-    sc = load_scene("two-sided", {**BED, "walls.remove": ["left", "right"], "domain.length_m": 0.09,
-                                  "sph.t_end_s": 0.08, "physics.settle_time_s": 0.03})
+    sc = load_scene(
+        "two-sided",
+        {
+            **BED,
+            "walls.remove": ["left", "right"],
+            "domain.length_m": 0.09,
+            "sph.t_end_s": 0.08,
+            "physics.settle_time_s": 0.03,
+        },
+    )
     run = Run(sc, progress=False)
     run.settle()
     run.collapse()
     p = run.p
     assert p.nf == sc.lattice[0] * sc.lattice[1] * 3
-    x = p.pos[:p.nf, 0] - 0.5 * sc.lattice[0] * sc.spacing_m
-    z = p.pos[:p.nf, 2]
+    x = p.pos[: p.nf, 0] - 0.5 * sc.lattice[0] * sc.spacing_m
+    z = p.pos[: p.nf, 2]
     assert (x < 0).sum() == (x > 0).sum()
     assert np.abs(np.sort(-x[x < 0]) - np.sort(x[x > 0])).max() < 0.05 * sc.spacing_m
     assert np.abs(np.sort(z[x < 0]) - np.sort(z[x > 0])).max() < 0.05 * sc.spacing_m

@@ -1,5 +1,6 @@
 """Settled particles put to sleep (hybridgran.sph.kernels.sleep): who sleeps, who wakes, and that a
 sleeping bed still carries its neighbours."""
+
 import numpy as np
 import pytest
 
@@ -20,7 +21,7 @@ def row_of(n, fast=()):
     vel = np.zeros((n, 2))
     for i in fast:
         vel[i, 0] = 0.01
-    nl = NeighbourList(2.5 * S, 0.0).build(pos, n)   # neighbours: up to 2 spacings away
+    nl = NeighbourList(2.5 * S, 0.0).build(pos, n)  # neighbours: up to 2 spacings away
     return pos, vel, nl
 
 
@@ -29,46 +30,58 @@ def steps(vel, nl, quiet, n_quiet, k):
     changes = 0
     near = np.zeros(n, np.uint8)
     for _ in range(k):
-        changes += update_sleep(n, vel, np.ones((n, 4)), np.ones((n, 2)), nl.nbr, nl.nnb, awake(quiet, n_quiet),
-                                quiet, n_quiet, 1e-3, near)[0]
+        changes += update_sleep(
+            n, vel, np.ones((n, 4)), np.ones((n, 2)), nl.nbr, nl.nnb, awake(quiet, n_quiet), quiet, n_quiet, 1e-3, near
+        )[0]
     return changes
 
 
 def test_quiet_particles_sleep_after_n_quiet_steps_but_not_beside_a_fast_one():
     n = 12
     pos, vel, nl = row_of(n, fast=[0])
-    vel[6, 0] = 5e-4                                     # slow: sleeps all the same
+    vel[6, 0] = 5e-4  # slow: sleeps all the same
     quiet = np.zeros(n, np.int64)
     assert steps(vel, nl, quiet, 5, 4) == 0 and len(awake(quiet, 5)) == n
     steps(vel, nl, quiet, 5, 1)
     asleep = quiet >= 5
     # particle 0 is fast, 1 and 2 are within two spacings of it: awake; the rest sleep
     assert not asleep[:3].any() and asleep[3:].all()
-    assert vel[6, 0] == 0.0                              # a sleeper's velocity is zeroed
+    assert vel[6, 0] == 0.0  # a sleeper's velocity is zeroed
     np.testing.assert_array_equal(awake(quiet, 5), [0, 1, 2])
 
 
 def test_a_sleeper_wakes_when_a_neighbour_moves():
     n = 12
     pos, vel, nl = row_of(n)
-    quiet = np.full(n, 5, np.int64)                      # all asleep
-    vel[8, 0] = 0.02                                     # 8 is kicked (by an awake neighbour's push)
+    quiet = np.full(n, 5, np.int64)  # all asleep
+    vel[8, 0] = 0.02  # 8 is kicked (by an awake neighbour's push)
     quiet[8] = 0
-    assert steps(vel, nl, quiet, 5, 1) == 4              # 6, 7, 9, 10 wake
+    assert steps(vel, nl, quiet, 5, 1) == 4  # 6, 7, 9, 10 wake
     np.testing.assert_array_equal(awake(quiet, 5), [6, 7, 8, 9, 10])
 
 
-BED = {"physics.dimension": 2, "column.width_m": 0.05, "column.height_m": 0.04, "sph.spacing_m": 0.0025,
-       "physics.side_wall_friction": False, "walls.remove": [], "physics.settle_time_s": 0.06,
-       "sph.t_end_s": 0.03, "sph.stop_at_rest": False,
-       "sph.sleep_speed_mps": 1e-3, "sph.sleep_after_s": 0.005, "output.vtu": False, "output.figures": False}
+BED = {
+    "physics.dimension": 2,
+    "column.width_m": 0.05,
+    "column.height_m": 0.04,
+    "sph.spacing_m": 0.0025,
+    "physics.side_wall_friction": False,
+    "walls.remove": [],
+    "physics.settle_time_s": 0.06,
+    "sph.t_end_s": 0.03,
+    "sph.stop_at_rest": False,
+    "sph.sleep_speed_mps": 1e-3,
+    "sph.sleep_after_s": 0.005,
+    "output.vtu": False,
+    "output.figures": False,
+}
 
 
 @pytest.fixture(scope="module")
 def sleeping_bed():
     run = Run(load_scene("one-sided", BED), progress=False)
     run.settle()
-    z0 = run.p.pos[:run.p.nf, 1][np.argsort(run.p.ids)].copy()
+    z0 = run.p.pos[: run.p.nf, 1][np.argsort(run.p.ids)].copy()
     run.collapse()
     return run, z0
 
@@ -79,20 +92,26 @@ def test_a_bed_at_rest_in_its_box_falls_asleep_and_stays_put(sleeping_bed):
     order = np.argsort(p.ids)
     assert run.summary()["asleep_at_end"] == p.nf
     assert len(run.stepper.active(p)) == 0
-    assert np.all(p.vel[:p.nf] == 0.0)
-    np.testing.assert_allclose(p.pos[:p.nf, 1][order], z0, atol=0.01 * run.setup.spacing)
+    assert np.all(p.vel[: p.nf] == 0.0)
+    np.testing.assert_allclose(p.pos[: p.nf, 1][order], z0, atol=0.01 * run.setup.spacing)
     # the frozen stress still carries the weight above (as test_sph_solver's bed: 15 %, 3 spacings in)
     s = run.setup.spacing
-    x, z = p.pos[:p.nf, 0], p.pos[:p.nf, 1]
+    x, z = p.pos[: p.nf, 0], p.pos[: p.nf, 1]
     top = z.max() + 0.5 * s
     sel = (x > 3 * s) & (x < run.scene.lattice[0] * s - 3 * s) & (z > 3 * s) & (z < top - 3 * s)
-    ref = p.rho[:p.nf].mean() * run.setup.gravity * (top - z)
+    ref = p.rho[: p.nf].mean() * run.setup.gravity * (top - z)
     assert sel.sum() > 10
-    assert np.max(np.abs(p.sig_s[:p.nf, 2] - ref)[sel] / ref[sel]) < 0.15
+    assert np.max(np.abs(p.sig_s[: p.nf, 2] - ref)[sel] / ref[sel]) < 0.15
 
 
-COLLAPSE = {"physics.dimension": 2, "sph.spacing_m": 0.004, "sph.t_end_s": 0.6, "physics.side_wall_friction": False,
-            "output.vtu": False, "output.figures": False}
+COLLAPSE = {
+    "physics.dimension": 2,
+    "sph.spacing_m": 0.004,
+    "sph.t_end_s": 0.6,
+    "physics.side_wall_friction": False,
+    "output.vtu": False,
+    "output.figures": False,
+}
 
 
 def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path):
@@ -100,10 +119,12 @@ def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path):
     asleep at the end (the one-sided column wakes from t = 0, all awake, as the solver starts it)."""
     from hybridgran.sph.run import run_collapse
 
-    off = run_collapse(load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 0.0}), out_dir=tmp_path / "off",
-                       progress=False)
-    on = run_collapse(load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 3e-3}), out_dir=tmp_path / "on",
-                      progress=False)
+    off = run_collapse(
+        load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 0.0}), out_dir=tmp_path / "off", progress=False
+    )
+    on = run_collapse(
+        load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 3e-3}), out_dir=tmp_path / "on", progress=False
+    )
     assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > 0.5 * on["n_particles"]
     assert abs(on["runout_m"] - off["runout_m"]) <= 0.004 + 1e-12
     assert abs(on["final_height_m"] - off["final_height_m"]) <= 0.004 + 1e-12
@@ -114,23 +135,23 @@ def test_the_table_gives_rows_to_the_awake_only_and_a_woken_sleeper_the_row_of_t
     n = 12
     pos = np.column_stack([(np.arange(n) + 0.5) * S, np.full(n, 0.5 * S)])
     asleep = np.ones(n, np.uint8)
-    asleep[:3] = 0                                        # 0, 1, 2 awake
+    asleep[:3] = 0  # 0, 1, 2 awake
     full = NeighbourList(2.5 * S, 0.0).build(pos, n)
     nl = NeighbourList(2.5 * S, 0.0).build(pos, n, asleep)
     np.testing.assert_array_equal(nl.nnb[:3], full.nnb[:3])
     assert np.all(nl.nnb[3:] == 0)
     for i in range(3):
-        assert set(nl.nbr[i, :nl.nnb[i]]) == set(full.nbr[i, :full.nnb[i]])
+        assert set(nl.nbr[i, : nl.nnb[i]]) == set(full.nbr[i, : full.nnb[i]])
     # a sleeper woken gets the row the build would have given it
     assert nl.fill_rows(np.array([3, 7, 9]), n)
     for i in (3, 7, 9):
-        assert set(nl.nbr[i, :nl.nnb[i]]) == set(full.nbr[i, :full.nnb[i]]) and nl.nnb[i] == 4
+        assert set(nl.nbr[i, : nl.nnb[i]]) == set(full.nbr[i, : full.nnb[i]]) and nl.nnb[i] == 4
 
 
 def test_awake_set_flags_a_sleeper_in_tension_and_dummies_read_lists_those_next_to_an_awake_particle():
     quiet = np.array([0, 7, 9, 2])
     art = np.zeros((6, 3))
-    art[3, 1] = 1.0   # awake: not a sleeper in tension
+    art[3, 1] = 1.0  # awake: not a sleeper in tension
     act, tension = awake_set(quiet, 5, art)
     np.testing.assert_array_equal(act, [0, 3])
     assert not tension
@@ -148,18 +169,19 @@ def test_the_dummies_left_stale_are_never_read(dimension):
     """The wall extrapolation skips the dummies with no awake neighbour (Stepper.dummies): a step
     gives the awake particles the same accelerations as a step that extrapolates every dummy."""
     settings = {**COLLAPSE, "physics.dimension": dimension}
-    if dimension == 3:   # the quasi-3-D bed of test_sph_quasi3d: 2 mm spacing in a 6 mm channel
-        settings.update({"column.depth_m": 0.006, "sph.spacing_m": 0.002, "column.width_m": 0.04,
-                         "column.height_m": 0.03})
+    if dimension == 3:  # the quasi-3-D bed of test_sph_quasi3d: 2 mm spacing in a 6 mm channel
+        settings.update(
+            {"column.depth_m": 0.006, "sph.spacing_m": 0.002, "column.width_m": 0.04, "column.height_m": 0.03}
+        )
 
     def settled_half_asleep():
         run = Run(load_scene("one-sided", settings), progress=False)
         run.settle()
         p = run.p
         run.stepper.enable_sleep(1e-3, 5)
-        far = p.pos[:p.nf, 0] > 0.5 * p.pos[:p.nf, 0].max()   # the outer half sleeps, with the floor under it
+        far = p.pos[: p.nf, 0] > 0.5 * p.pos[: p.nf, 0].max()  # the outer half sleeps, with the floor under it
         p.quiet[far] = 5
-        p.vel[:p.nf][far] = 0.0                               # as falling asleep does; its dummies keep stale values
+        p.vel[: p.nf][far] = 0.0  # as falling asleep does; its dummies keep stale values
         return run.stepper, p
 
     st, p = settled_half_asleep()
@@ -172,4 +194,4 @@ def test_the_dummies_left_stale_are_never_read(dimension):
     b = full.step(q, dt)
     act = st.active(a)
     np.testing.assert_array_equal(a.acc[act], b.acc[act])
-    np.testing.assert_array_equal(a.pos[:a.nf], b.pos[:b.nf])
+    np.testing.assert_array_equal(a.pos[: a.nf], b.pos[: b.nf])

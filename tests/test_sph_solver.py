@@ -1,19 +1,28 @@
 """Physics of the SPH solver on small beds: rest, hydrostatic and Janssen stress, mass, blow-up
 detection, the collapse itself, two-sided symmetry, checkpoint/resume."""
+
 import json
 
 import numpy as np
 import pytest
 
+from hybridgran.config.scene import load_scene
 from hybridgran.errors import InstabilityError
 from hybridgran.io.files import read_csv
-from hybridgran.config.scene import load_scene
 from hybridgran.sph.kernels import equations2d as eq
 from hybridgran.sph.run import Run, run_collapse
 
-SMALL_BED = {"physics.dimension": 2, "column.width_m": 0.05, "column.height_m": 0.04, "sph.spacing_m": 0.0025,
-             "walls.remove": [],
-             "physics.settle_time_s": 0.06, "sph.t_end_s": 0.03, "output.vtu": False, "output.figures": False}
+SMALL_BED = {
+    "physics.dimension": 2,
+    "column.width_m": 0.05,
+    "column.height_m": 0.04,
+    "sph.spacing_m": 0.0025,
+    "walls.remove": [],
+    "physics.settle_time_s": 0.06,
+    "sph.t_end_s": 0.03,
+    "output.vtu": False,
+    "output.figures": False,
+}
 
 
 def settled(drag):
@@ -24,7 +33,7 @@ def settled(drag):
 
 def interior(run, margin=3):
     p, s = run.p, run.setup.spacing
-    x, z = p.pos[:p.nf, 0], p.pos[:p.nf, 1]
+    x, z = p.pos[: p.nf, 0], p.pos[: p.nf, 1]
     top = z.max() + 0.5 * s
     width = run.scene.lattice[0] * s
     sel = (x > margin * s) & (x < width - margin * s) & (z > margin * s) & (z < top - margin * s)
@@ -41,28 +50,28 @@ def test_vertical_stress_is_the_weight_above(bed):
     from every boundary)."""
     sel, z, top = interior(bed)
     p = bed.p
-    ref = p.rho[:p.nf].mean() * bed.setup.gravity * (top - z)
-    err = np.abs(p.sig_s[:p.nf, 2] - ref)[sel] / ref[sel]
+    ref = p.rho[: p.nf].mean() * bed.setup.gravity * (top - z)
+    err = np.abs(p.sig_s[: p.nf, 2] - ref)[sel] / ref[sel]
     assert sel.sum() > 50 and err.max() < 0.15
     assert np.mean(err) < 0.05
 
 
 def test_bed_stays_at_rest_and_conserves_mass(bed):
     p = bed.p
-    mass0 = p.mass[:p.nf].sum()
-    z_before = p.pos[:p.nf, 1].copy()
+    mass0 = p.mass[: p.nf].sum()
+    z_before = p.pos[: p.nf, 1].copy()
     ids_before = p.ids.copy()
     bed.collapse()  # walls.remove = []: nothing is removed, 0.03 s
     p = bed.p
-    assert p.mass[:p.nf].sum() == mass0
-    assert np.abs(p.vel[:p.nf]).max() < 1e-3  # m/s; free fall over 0.03 s would be 0.3 m/s
-    dz = p.pos[:p.nf, 1][np.argsort(p.ids)] - z_before[np.argsort(ids_before)]
+    assert p.mass[: p.nf].sum() == mass0
+    assert np.abs(p.vel[: p.nf]).max() < 1e-3  # m/s; free fall over 0.03 s would be 0.3 m/s
+    dz = p.pos[: p.nf, 1][np.argsort(p.ids)] - z_before[np.argsort(ids_before)]
     assert np.abs(dz).max() < 0.01 * bed.setup.spacing
     # continuity density agrees with the summation density in the interior
-    nl = bed.stepper.nl.build(p.pos, p.nf)   # every row (the stepper's table leaves sleepers out)
+    nl = bed.stepper.nl.build(p.pos, p.nf)  # every row (the stepper's table leaves sleepers out)
     summ = eq.summation_density_2d(p.pos, p.mass, p.nf, nl.nbr, nl.nnb, bed.setup.h)
     sel, _, _ = interior(bed)
-    np.testing.assert_allclose(p.rho[:p.nf][sel], summ[sel], rtol=0.02)
+    np.testing.assert_allclose(p.rho[: p.nf][sel], summ[sel], rtol=0.02)
 
 
 def test_side_wall_friction_gives_janssen_screening():
@@ -71,20 +80,25 @@ def test_side_wall_friction_gives_janssen_screening():
     run = settled(True)
     sel, z, top = interior(run, margin=2)
     p = run.p
-    szz = p.sig_s[:p.nf, 2]
-    k = np.median(p.sig_s[:p.nf, 1][sel] / szz[sel])
+    szz = p.sig_s[: p.nf, 2]
+    k = np.median(p.sig_s[: p.nf, 1][sel] / szz[sel])
     lam = run.scene.depth_m / (2 * run.setup.mu_wall * k)
-    ref = p.rho[:p.nf].mean() * run.setup.gravity * lam * (1 - np.exp(-(top - z) / lam))
+    ref = p.rho[: p.nf].mean() * run.setup.gravity * lam * (1 - np.exp(-(top - z) / lam))
     deep = sel & (top - z > 2 * lam)
     assert deep.sum() > 20
     assert np.median(szz[deep] / ref[deep]) == pytest.approx(1.0, abs=0.25)
-    assert szz[deep].max() < 0.5 * p.rho[:p.nf].mean() * run.setup.gravity * (top - z[deep]).max()
+    assert szz[deep].max() < 0.5 * p.rho[: p.nf].mean() * run.setup.gravity * (top - z[deep]).max()
 
 
 # The collapse tests check the in-plane mechanics, so the front/back-wall drag (whose effect
 # depends on the law's small-strain friction) is off; test_side_wall_friction... covers the drag.
-COARSE = {"physics.dimension": 2, "sph.spacing_m": 0.004, "sph.t_end_s": 0.6, "sph.checkpoint_every": 7,
-          "physics.side_wall_friction": False}
+COARSE = {
+    "physics.dimension": 2,
+    "sph.spacing_m": 0.004,
+    "sph.t_end_s": 0.6,
+    "sph.checkpoint_every": 7,
+    "physics.side_wall_friction": False,
+}
 
 
 @pytest.fixture(scope="module")
@@ -113,9 +127,25 @@ def test_collapse_outputs(one_sided):
     import meshio
 
     s, out = one_sided
-    for key in ("engine", "scene", "n_particles", "n_steps", "t_end_s", "wall_time_s", "initial_width_m",
-                "initial_height_m", "runout_m", "final_height_m", "angle_of_repose_deg", "at_rest",
-                "particle_steps_per_s", "dt_factor", "law", "materials", "resolution"):
+    for key in (
+        "engine",
+        "scene",
+        "n_particles",
+        "n_steps",
+        "t_end_s",
+        "wall_time_s",
+        "initial_width_m",
+        "initial_height_m",
+        "runout_m",
+        "final_height_m",
+        "angle_of_repose_deg",
+        "at_rest",
+        "particle_steps_per_s",
+        "dt_factor",
+        "law",
+        "materials",
+        "resolution",
+    ):
         assert key in s
     text = (out / "summary.json").read_text()
     json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in summary.json"))
@@ -153,8 +183,16 @@ def test_two_sided_collapse_is_symmetric(tmp_path):
     from hybridgran.column.output import half_profiles
     from hybridgran.io.files import read_json
 
-    sc = load_scene("two-sided", {"physics.dimension": 2, "sph.spacing_m": 0.005, "sph.t_end_s": 0.3, "output.figures": False,
-                                  "physics.side_wall_friction": False})
+    sc = load_scene(
+        "two-sided",
+        {
+            "physics.dimension": 2,
+            "sph.spacing_m": 0.005,
+            "sph.t_end_s": 0.3,
+            "output.figures": False,
+            "physics.side_wall_friction": False,
+        },
+    )
     s = run_collapse(sc, out_dir=tmp_path, progress=False)
     assert s["kind"] == "two-sided" and s["initial_width_m"] == pytest.approx(0.04)
     assert s["runout_m"] > 1.2 * s["initial_width_m"]  # it did spread
@@ -174,7 +212,9 @@ def test_two_sided_collapse_is_symmetric(tmp_path):
 
 
 def test_blow_up_is_detected_and_diagnosed(tmp_path):
-    sc = load_scene("one-sided", {"physics.dimension": 2, "sph.spacing_m": 0.005, "sph.dt_factor": 40.0, "output.figures": False})
+    sc = load_scene(
+        "one-sided", {"physics.dimension": 2, "sph.spacing_m": 0.005, "sph.dt_factor": 40.0, "output.figures": False}
+    )
     with pytest.raises(InstabilityError, match=r"step \d+, t = .* particle"):
         run_collapse(sc, out_dir=tmp_path, progress=False)
     text = (tmp_path / "summary.json").read_text()
@@ -193,7 +233,9 @@ def test_particles_clumping_onto_each_other_is_diagnosed():
     k = 3 * p.nf // 4
     p.pos[:k] = p.pos[0] + 0.1 * run.setup.spacing * np.random.default_rng(0).random((k, 2))
     st.neighbours(p, force=True)
-    with pytest.raises(InstabilityError, match=r"step 2, t = 0\.001 s.*particles clumping: particle \d+ .* has \d+ neighbours"):
+    with pytest.raises(
+        InstabilityError, match=r"step 2, t = 0\.001 s.*particles clumping: particle \d+ .* has \d+ neighbours"
+    ):
         st.check(p, 2, 1e-3, 1e-5)
 
 
@@ -208,10 +250,10 @@ def test_initial_disorder_is_seeded_and_bounded():
     (a, setup), (b, _), (c, _) = bed(5), bed(5), bed(6)
     lattice = initial_particles(make_setup(load_scene("one-sided", SMALL_BED)))
     np.testing.assert_array_equal(a.pos, b.pos)
-    assert not np.array_equal(a.pos[:a.nf], c.pos[:c.nf])
-    shift = np.abs(a.pos[:a.nf] - lattice.pos[:a.nf])
+    assert not np.array_equal(a.pos[: a.nf], c.pos[: c.nf])
+    shift = np.abs(a.pos[: a.nf] - lattice.pos[: a.nf])
     assert 0.1 * setup.spacing < shift.max() <= 0.15 * setup.spacing + 1e-12
-    np.testing.assert_array_equal(a.pos[a.nf:], lattice.pos[a.nf:])  # walls untouched
+    np.testing.assert_array_equal(a.pos[a.nf :], lattice.pos[a.nf :])  # walls untouched
 
 
 SLOPE_BED = {**SMALL_BED, "column.height_m": 0.02, "physics.side_wall_friction": False}
@@ -224,16 +266,16 @@ def _tilted_bed(theta_deg, t_s=0.25):
     run = Run(load_scene("one-sided", SLOPE_BED), progress=False)
     run.settle()
     p, st, g = run.p, run.stepper, run.setup.gravity
-    x0 = p.pos[:p.nf, 0][np.argsort(p.ids)]
+    x0 = p.pos[: p.nf, 0][np.argsort(p.ids)]
     gravity = (g * np.sin(np.radians(theta_deg)), -g * np.cos(np.radians(theta_deg)))
     t, ke = 0.0, []
     while t < t_s:
         dt = st.time_step(p)
         p = st.step(p, dt, gravity=gravity)
         t += dt
-        ke.append(0.5 * float((p.mass[:p.nf] * (p.vel[:p.nf] ** 2).sum(1)).sum()))
+        ke.append(0.5 * float((p.mass[: p.nf] * (p.vel[: p.nf] ** 2).sum(1)).sum()))
     run.p = p
-    dx = (p.pos[:p.nf, 0][np.argsort(p.ids)] - x0) / run.setup.spacing
+    dx = (p.pos[: p.nf, 0][np.argsort(p.ids)] - x0) / run.setup.spacing
     return dx.max(), ke[-1] / max(ke), run
 
 
@@ -249,7 +291,7 @@ def test_a_slope_below_the_laws_friction_angle_stands_and_one_above_it_flows():
 
     low_dx, low_ke, run = _tilted_bed(20.0)
     la = run.setup.law.arrays
-    rho = float(np.median(run.p.rho[:run.p.nf]))
+    rho = float(np.median(run.p.rho[: run.p.nf]))
     mu_max = max(law_mobilised_friction(la, e, rho) for e in np.geomspace(la.e_min_shear, la.e_max_shear, 200))
     theta_max = np.degrees(np.arctan(np.sqrt(3.0) * mu_max))
     assert 20.0 < theta_max < 50.0
@@ -267,10 +309,12 @@ def test_a_run_that_compiles_the_kernels_equals_one_that_loads_them(tmp_path):
     import subprocess
     import sys
 
-    script = ("from hybridgran.config.scene import load_scene\nfrom hybridgran.sph.run import run_collapse\n"
-              "import sys\nrun_collapse(load_scene('one-sided', {'column.width_m': 0.02, 'column.height_m': 0.015, "
-              "'domain.length_m': 0.08, 'physics.settle_time_s': 0.03, 'sph.t_end_s': 0.1, 'output.vtu': False, "
-              "'output.figures': False}), out_dir=sys.argv[1], progress=False)\n")
+    script = (
+        "from hybridgran.config.scene import load_scene\nfrom hybridgran.sph.run import run_collapse\n"
+        "import sys\nrun_collapse(load_scene('one-sided', {'column.width_m': 0.02, 'column.height_m': 0.015, "
+        "'domain.length_m': 0.08, 'physics.settle_time_s': 0.03, 'sph.t_end_s': 0.1, 'output.vtu': False, "
+        "'output.figures': False}), out_dir=sys.argv[1], progress=False)\n"
+    )
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     for run in ("compiled", "cached"):
         subprocess.run([sys.executable, "-c", script, str(tmp_path / run)], env=env, check=True, timeout=600)

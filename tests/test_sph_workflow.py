@@ -1,4 +1,5 @@
 """The SPH workflows run end to end in smoke mode (coarse, short)."""
+
 import importlib.util
 import json
 from pathlib import Path
@@ -17,8 +18,12 @@ def workflow(name):
 
 def test_aspect_ratio_workflow_smoke(tmp_path):
     module = workflow("sph_aspect_ratio")
-    assert module.main(["--out", str(tmp_path), "--smoke", "--aspect", "0.5", "3",
-                        "--set", "physics.kinetic_stress=false"]) == 0
+    assert (
+        module.main(
+            ["--out", str(tmp_path), "--smoke", "--aspect", "0.5", "3", "--set", "physics.kinetic_stress=false"]
+        )
+        == 0
+    )
     rows = read_csv(tmp_path / "aspect_ratio.csv")
     assert list(rows["aspect_ratio"]) == [0.5, 3.0]
     assert rows["lube2005_normalised_runout"][1] == module.lube_runout(3.0)
@@ -27,8 +32,23 @@ def test_aspect_ratio_workflow_smoke(tmp_path):
 
 def test_paper_scene_targets_smoke(tmp_path):
     module = workflow("sph_paper_scene")
-    assert module.main(["--out", str(tmp_path), "--set", "physics.settle_time_s=0.004", "--set", "sph.t_end_s=0.03",
-                        "--set", "output.vtu=false", "--set", "output.figures=false"]) == 0
+    assert (
+        module.main(
+            [
+                "--out",
+                str(tmp_path),
+                "--set",
+                "physics.settle_time_s=0.004",
+                "--set",
+                "sph.t_end_s=0.03",
+                "--set",
+                "output.vtu=false",
+                "--set",
+                "output.figures=false",
+            ]
+        )
+        == 0
+    )
     rows = json.loads((tmp_path / "targets.json").read_text())["rows"]
     first = rows[0]
     assert first["quantity"].startswith("wall time") and first["met"] is False  # 0.03 s is not rest

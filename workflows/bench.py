@@ -12,6 +12,7 @@ its sdist; minutes) and points the bench at it through ``HYBRIDGRAN_PYSPH_PYTHON
 the bench records "pysph: unavailable (reason)" and goes on. Run it on a quiet machine: the numbers
 are timings. OUT/README_table.md is the README's table; OUT/bench.json and OUT/*.csv the full tables.
 """
+
 import argparse
 import os
 import sys
@@ -41,8 +42,15 @@ def main(argv=None):
         except Exception as exc:  # noqa: BLE001 - the peer is optional: record why and go on
             print(f"pysph: unavailable (install failed: {exc})", file=sys.stderr)
     only = tuple(s.strip() for s in args.only.split(",") if s.strip())
-    data = run_bench(suite, args.out, dem_reference=args.dem_reference, peer=False if args.no_peer else None,
-                     only=only, workers=args.workers, scheduler=args.scheduler)
+    data = run_bench(
+        suite,
+        args.out,
+        dem_reference=args.dem_reference,
+        peer=False if args.no_peer else None,
+        only=only,
+        workers=args.workers,
+        scheduler=args.scheduler,
+    )
     print((args.out / "README_table.md").read_text())
     return 1 if any(s["status"] == "failed" for s in data["sections"].values()) else 0
 

@@ -14,6 +14,7 @@ OUT/report/report.html the comparison; OUT/dem_full.json the table printed at th
 bed at 1 mm grains (about 25,000 grains, ~170,000 steps) takes of the order of half an hour per
 engine on 2 cores.
 """
+
 import argparse
 import sys
 from pathlib import Path
@@ -21,10 +22,25 @@ from pathlib import Path
 from hybridgran.dem.collapse import FULL_GRAIN_DIAMETER_M, run_crosscheck
 from hybridgran.io.files import write_json
 
-SMOKE = {"column.width_m": 0.016, "column.height_m": 0.012, "domain.length_m": 0.06,
-         "dem.grain_diameter_m": 2.5e-3, "dem.t_end_s": 0.3, "output.vtu": False}
-KEYS = ("grain_diameter_m", "n_particles", "n_steps", "wall_time_s", "runout_m", "final_height_m",
-        "angle_of_repose_deg", "n_scattered", "at_rest")
+SMOKE = {
+    "column.width_m": 0.016,
+    "column.height_m": 0.012,
+    "domain.length_m": 0.06,
+    "dem.grain_diameter_m": 2.5e-3,
+    "dem.t_end_s": 0.3,
+    "output.vtu": False,
+}
+KEYS = (
+    "grain_diameter_m",
+    "n_particles",
+    "n_steps",
+    "wall_time_s",
+    "runout_m",
+    "final_height_m",
+    "angle_of_repose_deg",
+    "n_scattered",
+    "at_rest",
+)
 
 
 def run_all(out, scenes, engines, *, preset="full", overrides=None, nprocs=1, sph_dirs=(), log=print):
@@ -36,9 +52,11 @@ def run_all(out, scenes, engines, *, preset="full", overrides=None, nprocs=1, sp
             s = run_crosscheck(engine, scene, preset, overrides, run_dir, nprocs=nprocs)
             rows.append({"engine": engine, "scene": scene, **{k: s[k] for k in KEYS}})
             dirs.append(run_dir)
-            log(f"{engine} {scene}: {s['n_particles']} grains of {s['grain_diameter_m'] * 1e3:g} mm, "
+            log(
+                f"{engine} {scene}: {s['n_particles']} grains of {s['grain_diameter_m'] * 1e3:g} mm, "
                 f"{s['n_steps']} steps, {s['wall_time_s']:.0f} s; runout {s['runout_m'] * 1e3:.1f} mm, "
-                f"final height {s['final_height_m'] * 1e3:.1f} mm, angle {s['angle_of_repose_deg']:.1f} deg")
+                f"final height {s['final_height_m'] * 1e3:.1f} mm, angle {s['angle_of_repose_deg']:.1f} deg"
+            )
     write_json(out / "dem_full.json", {"preset": preset, "overrides": overrides or {}, "runs": rows})
     from hybridgran.reporting.html import build_report
 
@@ -59,8 +77,16 @@ def main(argv=None):
     preset, overrides = ("quick", dict(SMOKE)) if args.smoke else ("full", None)
     if not args.smoke:
         print(f"full preset: {FULL_GRAIN_DIAMETER_M * 1e3:g} mm grains", flush=True)
-    run_all(args.out, args.scenes, args.engines, preset=preset, overrides=overrides, nprocs=args.np,
-            sph_dirs=args.sph, log=lambda m: print(m, flush=True))
+    run_all(
+        args.out,
+        args.scenes,
+        args.engines,
+        preset=preset,
+        overrides=overrides,
+        nprocs=args.np,
+        sph_dirs=args.sph,
+        log=lambda m: print(m, flush=True),
+    )
     return 0
 
 

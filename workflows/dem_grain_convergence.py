@@ -17,6 +17,7 @@ size (80 x 59 x 5 mm, up to about 25,000 grains at 1 mm: hours on 2 cores). Writ
 (one cross-check each, as ``hybridgran crosscheck``), OUT/convergence.json, OUT/convergence.csv and
 OUT/convergence.png.
 """
+
 import argparse
 import sys
 from pathlib import Path
@@ -29,8 +30,14 @@ from hybridgran.reporting.html import profile_difference
 
 DEFAULT_DIAMETERS = (2.0e-3, 1.5e-3, 1.0e-3)
 # smoke: a 16 x 12 mm column of 2.5 and 2 mm grains (about 60 grains), for the test suite
-SMOKE = {"column.width_m": 0.016, "column.height_m": 0.012, "domain.length_m": 0.06,
-         "dem.t_end_s": 0.3, "output.vtu": False, "output.figures": False}
+SMOKE = {
+    "column.width_m": 0.016,
+    "column.height_m": 0.012,
+    "domain.length_m": 0.06,
+    "dem.t_end_s": 0.3,
+    "output.vtu": False,
+    "output.figures": False,
+}
 SMOKE_DIAMETERS = (2.5e-3, 2.0e-3)
 
 
@@ -41,8 +48,9 @@ def final_profile(run_dir):
     return prof["x_m"][last], prof["height_m"][last]
 
 
-def run_convergence(out, diameters, *, engine="lammps", scene="one-sided", preset="quick", overrides=None,
-                    nprocs=1, log=print):
+def run_convergence(
+    out, diameters, *, engine="lammps", scene="one-sided", preset="quick", overrides=None, nprocs=1, log=print
+):
     """Run the cross-check at each diameter (largest first) and write the comparison; return it."""
     out = Path(out)
     rows = []
@@ -51,32 +59,56 @@ def run_convergence(out, diameters, *, engine="lammps", scene="one-sided", prese
         sets = {**(overrides or {}), "dem.grain_diameter_m": d}
         s = run_crosscheck(engine, scene, preset, sets, run_dir, nprocs=nprocs)
         x, h = final_profile(run_dir)
-        rows.append({"grain_diameter_m": d, "n_particles": s["n_particles"], "grains_high": s["grains_high"],
-                     "grains_across_depth": s["grains_across_depth"], "runout_m": s["runout_m"],
-                     "front_10pct_m": s.get("front_10pct_m", float("nan")), "final_height_m": s["final_height_m"], "angle_of_repose_deg": s["angle_of_repose_deg"],
-                     "n_scattered": s["n_scattered"], "at_rest": s["at_rest"], "wall_time_s": s["wall_time_s"],
-                     "n_steps": s["n_steps"], "L0_m": s["initial_width_m"], "H0_m": s["initial_height_m"],
-                     "dir": str(run_dir), "_x": x, "_h": h})
-        log(f"d = {d * 1e3:g} mm: {s['n_particles']} grains ({s['grains_high']:.1f} high, "
+        rows.append(
+            {
+                "grain_diameter_m": d,
+                "n_particles": s["n_particles"],
+                "grains_high": s["grains_high"],
+                "grains_across_depth": s["grains_across_depth"],
+                "runout_m": s["runout_m"],
+                "front_10pct_m": s.get("front_10pct_m", float("nan")),
+                "final_height_m": s["final_height_m"],
+                "angle_of_repose_deg": s["angle_of_repose_deg"],
+                "n_scattered": s["n_scattered"],
+                "at_rest": s["at_rest"],
+                "wall_time_s": s["wall_time_s"],
+                "n_steps": s["n_steps"],
+                "L0_m": s["initial_width_m"],
+                "H0_m": s["initial_height_m"],
+                "dir": str(run_dir),
+                "_x": x,
+                "_h": h,
+            }
+        )
+        log(
+            f"d = {d * 1e3:g} mm: {s['n_particles']} grains ({s['grains_high']:.1f} high, "
             f"{s['grains_across_depth']:.1f} across the depth), runout {s['runout_m'] * 1e3:.1f} mm, "
             f"front at 10 % H0 {s.get('front_10pct_m', float('nan')) * 1e3:.1f} mm, "
             f"final height {s['final_height_m'] * 1e3:.1f} mm, angle {s['angle_of_repose_deg']:.1f} deg, "
-            f"at rest {s['at_rest']}, {s['wall_time_s']:.0f} s")
+            f"at rest {s['at_rest']}, {s['wall_time_s']:.0f} s"
+        )
     for prev, row in zip(rows, rows[1:]):
         # profiles compared in the scaled frame x/L0, h/H0 (each run's measured H0)
         a = (prev["_x"] / prev["L0_m"], prev["_h"] / prev["H0_m"])
         b = (row["_x"] / row["L0_m"], row["_h"] / row["H0_m"])
         row["l2_vs_previous"] = profile_difference(a[0], a[1], b[0], b[1], 1.0)
         row["previous_grain_diameter_m"] = prev["grain_diameter_m"]
-    result = {"engine": engine, "scene": scene, "preset": preset, "overrides": overrides or {},
-              "runs": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]}
+    result = {
+        "engine": engine,
+        "scene": scene,
+        "preset": preset,
+        "overrides": overrides or {},
+        "runs": [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows],
+    }
     write_json(out / "convergence.json", result)
     keys = [k for k in result["runs"][-1] if k not in ("dir",)]
     write_csv(out / "convergence.csv", {k: [r.get(k, float("nan")) for r in result["runs"]] for k in keys})
     plot(out / "convergence.png", rows, engine)
     for r in result["runs"][1:]:
-        log(f"L2 difference of h/H0 between {r['previous_grain_diameter_m'] * 1e3:g} mm and "
-            f"{r['grain_diameter_m'] * 1e3:g} mm grains: {r['l2_vs_previous']:.3f}")
+        log(
+            f"L2 difference of h/H0 between {r['previous_grain_diameter_m'] * 1e3:g} mm and "
+            f"{r['grain_diameter_m'] * 1e3:g} mm grains: {r['l2_vs_previous']:.3f}"
+        )
     return result
 
 
@@ -86,11 +118,16 @@ def plot(path, rows, engine):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 3.4), gridspec_kw={"width_ratios": [2, 1]},
-                                  constrained_layout=True)
+    fig, (ax, ax2) = plt.subplots(
+        1, 2, figsize=(10, 3.4), gridspec_kw={"width_ratios": [2, 1]}, constrained_layout=True
+    )
     for r in rows:
-        ax.plot(r["_x"] / r["L0_m"], r["_h"] / r["H0_m"], lw=1.2,
-                label=f"d = {r['grain_diameter_m'] * 1e3:g} mm, {r['n_particles']} grains")
+        ax.plot(
+            r["_x"] / r["L0_m"],
+            r["_h"] / r["H0_m"],
+            lw=1.2,
+            label=f"d = {r['grain_diameter_m'] * 1e3:g} mm, {r['n_particles']} grains",
+        )
     ax.plot([0, 1, 1], [1, 1, 0], "k:", lw=0.8, label="initial column")
     ax.set_xlabel("x / L0")
     ax.set_ylabel("h / H0")
@@ -113,16 +150,27 @@ def main(argv=None):
     p.add_argument("--engine", default="lammps", choices=("lammps", "liggghts"))
     p.add_argument("--scene", default="one-sided")
     p.add_argument("--diameters", type=float, nargs="+", default=None, help="grain diameters, m")
-    p.add_argument("--preset", default="quick", choices=("quick", "full"),
-                   help="the bed's size: quick = the scene at half size (default), full = as given")
+    p.add_argument(
+        "--preset",
+        default="quick",
+        choices=("quick", "full"),
+        help="the bed's size: quick = the scene at half size (default), full = as given",
+    )
     p.add_argument("--np", type=int, default=1)
     p.add_argument("--smoke", action="store_true", help="a tiny column, two sizes: checks the workflow runs")
     args = p.parse_args(argv)
     overrides = dict(SMOKE) if args.smoke else {}
     diameters = args.diameters or (SMOKE_DIAMETERS if args.smoke else DEFAULT_DIAMETERS)
-    run_convergence(args.out, diameters, engine=args.engine, scene=args.scene, preset=args.preset,
-                    overrides=overrides,
-                    nprocs=args.np, log=lambda m: print(m, flush=True))
+    run_convergence(
+        args.out,
+        diameters,
+        engine=args.engine,
+        scene=args.scene,
+        preset=args.preset,
+        overrides=overrides,
+        nprocs=args.np,
+        log=lambda m: print(m, flush=True),
+    )
     return 0
 
 

@@ -25,6 +25,7 @@ aspect_ratio.png (runout and H∞ against a with the experiment curves), aspect_
     python workflows/sph_aspect_ratio.py --out docs/aspect_ratio            # ~10 min on 2 cores
     python workflows/sph_aspect_ratio.py --out /tmp/a --smoke               # coarse and short (tests)
 """
+
 import argparse
 import math
 import sys
@@ -32,9 +33,15 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.column.experiments import (BALMFORTH_KERSWELL_2005, CHANNELS, LAJEUNESSE_2005_FINAL_HEIGHT,
-                                    LAJEUNESSE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT, LUBE_2005_RUNOUT,
-                                    PAPER_CHANNEL_WIDTH_M)
+from hybridgran.column.experiments import (
+    BALMFORTH_KERSWELL_2005,
+    CHANNELS,
+    LAJEUNESSE_2005_FINAL_HEIGHT,
+    LAJEUNESSE_2005_RUNOUT,
+    LUBE_2005_FINAL_HEIGHT,
+    LUBE_2005_RUNOUT,
+    PAPER_CHANNEL_WIDTH_M,
+)
 
 ASPECT_RATIOS = (0.5, 1.0, 2.0, 3.0)
 H0_M = 0.060
@@ -44,8 +51,10 @@ SERIES = {  # name: (channel width W in m or None for no side walls, what it mod
     "paper-5mm-3d": (PAPER_CHANNEL_WIDTH_M, "source paper's 5 mm channel, quasi-3-D walls", 3),
     "no-side-walls": (None, "plane strain, no side-wall drag (W -> infinity)", 2),
 }
-CURVES = (("lube2005", LUBE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT),
-          ("lajeunesse2005", LAJEUNESSE_2005_RUNOUT, LAJEUNESSE_2005_FINAL_HEIGHT))
+CURVES = (
+    ("lube2005", LUBE_2005_RUNOUT, LUBE_2005_FINAL_HEIGHT),
+    ("lajeunesse2005", LAJEUNESSE_2005_RUNOUT, LAJEUNESSE_2005_FINAL_HEIGHT),
+)
 
 
 def lube_runout(a):
@@ -57,9 +66,18 @@ def scene_overrides(a, series, spacing, t_end, extra=None):
     width, _, dimension = SERIES[series]
     l0 = H0_M / a
     longest = max(law(a) for _, law, _ in CURVES)
-    over = {"column.width_m": l0, "column.height_m": H0_M, "domain.length_m": l0 * (1 + 1.5 * longest) + 0.03,
-            "physics.side_wall_friction": width is not None, "physics.dimension": dimension, "sph.spacing_m": spacing, "sph.t_end_s": t_end,
-            "output.vtu": False, "output.figures": False, "scene.name": f"{series}-a{a:g}"}
+    over = {
+        "column.width_m": l0,
+        "column.height_m": H0_M,
+        "domain.length_m": l0 * (1 + 1.5 * longest) + 0.03,
+        "physics.side_wall_friction": width is not None,
+        "physics.dimension": dimension,
+        "sph.spacing_m": spacing,
+        "sph.t_end_s": t_end,
+        "output.vtu": False,
+        "output.figures": False,
+        "scene.name": f"{series}-a{a:g}",
+    }
     if width is not None:
         over["column.depth_m"] = width
     return {**over, **(extra or {})}
@@ -86,26 +104,43 @@ def run_one(a, series, spacing, t_end, out_dir, role="sweep", law=None, extra=No
     over = scene_overrides(a, series, spacing, t_end, extra)
     run_dir = Path(out_dir) / "runs" / f"{series}_a{a:g}_{1e3 * spacing:.3g}mm"
     s = run_collapse(load_scene("one-sided", over), law=law, out_dir=run_dir, progress=False)
-    row = {"series": series, "role": role, "aspect_ratio": a, "aspect_ratio_run": s["aspect_ratio"],
-           "channel_width_m": SERIES[series][0] or math.inf, "dimension": over["physics.dimension"],
-           "side_wall_drag": bool(over["physics.side_wall_friction"]) and over["physics.dimension"] == 2,
-           "spacing_m": spacing, "n_particles": s["n_particles"], "L0_m": s["initial_width_m"],
-           "H0_m": s["initial_height_m"], "runout_m": s["runout_m"], "final_height_m": s["final_height_m"],
-           "normalised_runout": s["normalised_runout"], "normalised_final_height": s["normalised_final_height"],
-           "angle_of_repose_deg": s["angle_of_repose_deg"], "at_rest": s["at_rest"], "t_stop_s": s["t_end_s"],
-           "runout_change_last_0.1s_m": runout_change(run_dir, s["initial_height_m"]),
-           "floor_end_reached": s["runout_m"] >= over["domain.length_m"] - 2 * spacing,
-           "wall_time_s": s["wall_time_s"]}
+    row = {
+        "series": series,
+        "role": role,
+        "aspect_ratio": a,
+        "aspect_ratio_run": s["aspect_ratio"],
+        "channel_width_m": SERIES[series][0] or math.inf,
+        "dimension": over["physics.dimension"],
+        "side_wall_drag": bool(over["physics.side_wall_friction"]) and over["physics.dimension"] == 2,
+        "spacing_m": spacing,
+        "n_particles": s["n_particles"],
+        "L0_m": s["initial_width_m"],
+        "H0_m": s["initial_height_m"],
+        "runout_m": s["runout_m"],
+        "final_height_m": s["final_height_m"],
+        "normalised_runout": s["normalised_runout"],
+        "normalised_final_height": s["normalised_final_height"],
+        "angle_of_repose_deg": s["angle_of_repose_deg"],
+        "at_rest": s["at_rest"],
+        "t_stop_s": s["t_end_s"],
+        "runout_change_last_0.1s_m": runout_change(run_dir, s["initial_height_m"]),
+        "floor_end_reached": s["runout_m"] >= over["domain.length_m"] - 2 * spacing,
+        "wall_time_s": s["wall_time_s"],
+    }
     for key, runout_law, height_law in CURVES:  # the fits at the nominal a (equal to the run's at H0 = 60 mm)
         ref_r, ref_h = runout_law(a), height_law(a)
         other = [b for b in runout_law.branches(a) if not math.isclose(b, ref_r)]
         alt = other[0] if runout_law.in_transition(a) else math.nan
-        row.update({f"{key}_normalised_runout": ref_r,
-                    f"{key}_normalised_runout_rel_err": row["normalised_runout"] / ref_r - 1,
-                    f"{key}_normalised_runout_other_branch": alt,
-                    f"{key}_normalised_runout_other_branch_rel_err": row["normalised_runout"] / alt - 1,
-                    f"{key}_normalised_final_height": ref_h,
-                    f"{key}_normalised_final_height_rel_err": row["normalised_final_height"] / ref_h - 1})
+        row.update(
+            {
+                f"{key}_normalised_runout": ref_r,
+                f"{key}_normalised_runout_rel_err": row["normalised_runout"] / ref_r - 1,
+                f"{key}_normalised_runout_other_branch": alt,
+                f"{key}_normalised_runout_other_branch_rel_err": row["normalised_runout"] / alt - 1,
+                f"{key}_normalised_final_height": ref_h,
+                f"{key}_normalised_final_height_rel_err": row["normalised_final_height"] / ref_h - 1,
+            }
+        )
     return row
 
 
@@ -115,6 +150,7 @@ def code_version():
 
     def git(*cmd):
         return subprocess.run(["git", *cmd], capture_output=True, text=True, cwd=Path(__file__).parent)
+
     commit = git("rev-parse", "HEAD").stdout.strip()
     dirty = git("diff", "--quiet", "HEAD", "--", "hybridgran/sph", "hybridgran/scene.py").returncode != 0
     return {"git_commit": commit, "solver_or_scene_modified": dirty}
@@ -139,8 +175,10 @@ def fitted_exponents(rows):
     for series in dict.fromkeys(r["series"] for r in rows):
         sweep = [r for r in rows if r["series"] == series and r["role"] == "sweep"]
         tall = [r for r in sweep if r["aspect_ratio"] >= 1]
-        out[series] = {"runout_exponent": _slope(sweep, "normalised_runout"),
-                       "final_height_exponent_a_ge_1": _slope(tall, "normalised_final_height")}
+        out[series] = {
+            "runout_exponent": _slope(sweep, "normalised_runout"),
+            "final_height_exponent_a_ge_1": _slope(tall, "normalised_final_height"),
+        }
     return out
 
 
@@ -162,19 +200,30 @@ def plot(rows, path):
     grid = np.geomspace(0.4, 4.0, 300)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, k, i in ((axes[0], "normalised_runout", 1), (axes[1], "normalised_final_height", 2)):
-        for (key, *laws), style in zip(CURVES, ("k-", "k--")):
+        for (_key, *laws), style in zip(CURVES, ("k-", "k--")):
             law = laws[i - 1]
             for j, branch in enumerate((grid < law.a_break, grid >= law.a_break)):
-                ax.plot(grid[branch], law(grid[branch]), style, lw=1,
-                        label=law.short + ("" if law.confirmed else " (unconfirmed)") if j == 0 else None)
+                ax.plot(
+                    grid[branch],
+                    law(grid[branch]),
+                    style,
+                    lw=1,
+                    label=law.short + ("" if law.confirmed else " (unconfirmed)") if j == 0 else None,
+                )
             if law.transition:
                 ax.axvspan(*law.transition, color="0.9", zorder=0, label=f"{law.short}: transition")
         for n, series in enumerate(SERIES):
             for role, face in (("sweep", f"C{n}"), ("convergence", "none")):
                 sel = [r for r in rows if r["series"] == series and r["role"] == role]
                 if sel:
-                    ax.plot([r["aspect_ratio"] for r in sel], [r[k] for r in sel], "o", mec=f"C{n}", mfc=face,
-                            label=f"SPH {series}" + (" (finer spacing)" if role != "sweep" else ""))
+                    ax.plot(
+                        [r["aspect_ratio"] for r in sel],
+                        [r[k] for r in sel],
+                        "o",
+                        mec=f"C{n}",
+                        mfc=face,
+                        label=f"SPH {series}" + (" (finer spacing)" if role != "sweep" else ""),
+                    )
         ax.set_xscale("log")
         ax.set_yscale("log")
         for axis in (ax.xaxis, ax.yaxis):
@@ -192,19 +241,29 @@ def plot(rows, path):
 
 
 def markdown(rows, exponents, command, code):
-    pct = lambda v: "—" if not np.isfinite(v) else f"{100 * v:+.0f} %"
-    moved = " (HEAD moved during the run; the runs used the code imported at its start)" if code["changed_during_run"] else ""
-    lines = ["# SPH aspect-ratio sweep against the experiments\n", f"`{command}`\n",
-             f"Code: commit {code['git_commit'][:7]}, solver/scene edits not committed: "
-             f"{'yes' if code['solver_or_scene_modified'] else 'no'}{moved}.\n",
-             "One-sided collapse, H0 = 60 mm, L0 = H0/a, SPH (" + ", ".join(sorted({f"{r['dimension']}-D" for r in rows}))
-             + "), embedded default law. (L∞ − L0)/L0 and "
-             "H∞/L0 with the relative error (SPH/fit − 1) against each fit; * = fit quoted via a secondary "
-             "source, not confirmed (see `hybridgran/column/experiments.py`). At a = 2 Lube et al.'s fit is in its "
-             "transition (1.8–2.8): the error against the other branch, 1.9 a^(2/3), is in brackets.\n",
-             "| series | a | spacing (mm) | (L∞−L0)/L0 | Lube | err | Lajeunesse* | err | H∞/L0 | Lube* | err | "
-             "Lajeunesse* | err | angle (°) | at rest (t, s) | front moved in last 0.1 s (mm) |",
-             "|" + "---|" * 16]
+    def pct(v):
+        return "—" if not np.isfinite(v) else f"{100 * v:+.0f} %"
+
+    moved = (
+        " (HEAD moved during the run; the runs used the code imported at its start)"
+        if code["changed_during_run"]
+        else ""
+    )
+    lines = [
+        "# SPH aspect-ratio sweep against the experiments\n",
+        f"`{command}`\n",
+        f"Code: commit {code['git_commit'][:7]}, solver/scene edits not committed: "
+        f"{'yes' if code['solver_or_scene_modified'] else 'no'}{moved}.\n",
+        "One-sided collapse, H0 = 60 mm, L0 = H0/a, SPH ("
+        + ", ".join(sorted({f"{r['dimension']}-D" for r in rows}))
+        + "), embedded default law. (L∞ − L0)/L0 and "
+        "H∞/L0 with the relative error (SPH/fit − 1) against each fit; * = fit quoted via a secondary "
+        "source, not confirmed (see `hybridgran/column/experiments.py`). At a = 2 Lube et al.'s fit is in its "
+        "transition (1.8–2.8): the error against the other branch, 1.9 a^(2/3), is in brackets.\n",
+        "| series | a | spacing (mm) | (L∞−L0)/L0 | Lube | err | Lajeunesse* | err | H∞/L0 | Lube* | err | "
+        "Lajeunesse* | err | angle (°) | at rest (t, s) | front moved in last 0.1 s (mm) |",
+        "|" + "---|" * 16,
+    ]
     for r in rows:
         other = r["lube2005_normalised_runout_other_branch_rel_err"]
         lube_err = pct(r["lube2005_normalised_runout_rel_err"]) + (f" ({pct(other)})" if np.isfinite(other) else "")
@@ -213,20 +272,34 @@ def markdown(rows, exponents, command, code):
             f"{r['lube2005_normalised_runout']:.2f} | {lube_err} | {r['lajeunesse2005_normalised_runout']:.2f} | "
             f"{pct(r['lajeunesse2005_normalised_runout_rel_err'])} | {r['normalised_final_height']:.2f} | "
             f"{r['lube2005_normalised_final_height']:.2f} | {pct(r['lube2005_normalised_final_height_rel_err'])} | "
-            f"{r['lajeunesse2005_normalised_final_height']:.2f} | {pct(r['lajeunesse2005_normalised_final_height_rel_err'])} | "
+            f"{r['lajeunesse2005_normalised_final_height']:.2f} | "
+            f"{pct(r['lajeunesse2005_normalised_final_height_rel_err'])} | "
             f"{r['angle_of_repose_deg']:.1f} | {'yes' if r['at_rest'] else 'no'} ({r['t_stop_s']:.2f}) | "
-            f"{1e3 * r['runout_change_last_0.1s_m']:.1f} |")
+            f"{1e3 * r['runout_change_last_0.1s_m']:.1f} |"
+        )
     bk = BALMFORTH_KERSWELL_2005
-    lines += ["", f"Log-log slopes over the sweep against {bk['citation']} (abstract: exponents only, "
-              "prefactors material dependent): runout n = 0.9 ± 0.1 (wide channel), 0.65 ± 0.05 (narrow slot); "
-              "final height m = 0.4 (wide), 0.5 (narrow).\n",
-              "| series | runout n (a = 0.5–3) | final height m (a = 1–3) |", "|---|---|---|"]
-    lines += [f"| {s} | {e['runout_exponent']:.2f} | {e['final_height_exponent_a_ge_1']:.2f} |" for s, e in exponents.items()]
-    flagged = [r for r in rows if r["floor_end_reached"]
-               or not math.isclose(r["aspect_ratio"], r["aspect_ratio_run"], rel_tol=0.01)]
+    lines += [
+        "",
+        f"Log-log slopes over the sweep against {bk['citation']} (abstract: exponents only, "
+        "prefactors material dependent): runout n = 0.9 ± 0.1 (wide channel), 0.65 ± 0.05 (narrow slot); "
+        "final height m = 0.4 (wide), 0.5 (narrow).\n",
+        "| series | runout n (a = 0.5–3) | final height m (a = 1–3) |",
+        "|---|---|---|",
+    ]
+    lines += [
+        f"| {s} | {e['runout_exponent']:.2f} | {e['final_height_exponent_a_ge_1']:.2f} |" for s, e in exponents.items()
+    ]
+    flagged = [
+        r
+        for r in rows
+        if r["floor_end_reached"] or not math.isclose(r["aspect_ratio"], r["aspect_ratio_run"], rel_tol=0.01)
+    ]
     if flagged:
-        lines += ["", "Warning: floor end reached or lattice a differs from the nominal a in: "
-                  + ", ".join(f"{r['series']} a={r['aspect_ratio']:g}" for r in flagged)]
+        lines += [
+            "",
+            "Warning: floor end reached or lattice a differs from the nominal a in: "
+            + ", ".join(f"{r['series']} a={r['aspect_ratio']:g}" for r in flagged),
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -234,28 +307,48 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True)
     parser.add_argument("--spacing", type=float, default=2e-3, help="particle spacing, m")
-    parser.add_argument("--t-end", type=float, default=3.0,
-                        help="collapse time limit, s, as the built-in scenes (runs stop earlier at rest)")
+    parser.add_argument(
+        "--t-end",
+        type=float,
+        default=3.0,
+        help="collapse time limit, s, as the built-in scenes (runs stop earlier at rest)",
+    )
     parser.add_argument("--law", default=None, help="law JSON (default: the embedded law)")
     parser.add_argument("--aspect", type=float, nargs="*", default=list(ASPECT_RATIOS))
     parser.add_argument("--series", nargs="*", default=list(SERIES), choices=list(SERIES))
-    parser.add_argument("--check", nargs="*", default=None, metavar="A:SPACING_M",
-                        help="convergence reruns in every series (default 0.5:s/1.5 3:s/1.5 3:s/2, s = --spacing)")
+    parser.add_argument(
+        "--check",
+        nargs="*",
+        default=None,
+        metavar="A:SPACING_M",
+        help="convergence reruns in every series (default 0.5:s/1.5 3:s/1.5 3:s/2, s = --spacing)",
+    )
     parser.add_argument("--jobs", type=int, default=1, help="parallel runs (Dask processes, if installed)")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                        help="extra scene override for every run, e.g. physics.kinetic_stress=false")
-    parser.add_argument("--smoke", action="store_true",
-                        help="coarse (8 mm), short, first series only, no convergence runs: a check that it runs")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="extra scene override for every run, e.g. physics.kinetic_stress=false",
+    )
+    parser.add_argument(
+        "--smoke",
+        action="store_true",
+        help="coarse (8 mm), short, first series only, no convergence runs: a check that it runs",
+    )
     args = parser.parse_args(argv)
+    from hybridgran.config.scene import SCHEMA
     from hybridgran.config.schema import parse_overrides
     from hybridgran.io.files import write_csv, write_json
-    from hybridgran.config.scene import SCHEMA
 
     extra = parse_overrides(args.set, SCHEMA)
     spacing, t_end = (8e-3, 0.05) if args.smoke else (args.spacing, args.t_end)
     series = args.series[:1] if args.smoke else args.series
-    checks = [(0.5, spacing / 1.5), (3.0, spacing / 1.5), (3.0, spacing / 2)] if args.check is None else [
-        tuple(float(v) for v in item.split(":")) for item in args.check]
+    checks = (
+        [(0.5, spacing / 1.5), (3.0, spacing / 1.5), (3.0, spacing / 2)]
+        if args.check is None
+        else [tuple(float(v) for v in item.split(":")) for item in args.check]
+    )
     checks = [] if args.smoke else checks
     kw = {"law": args.law, "extra": extra}
     jobs = [((a, s, spacing, t_end, args.out), kw) for s in series for a in args.aspect]
@@ -267,21 +360,32 @@ def main(argv=None):
     write_csv(out / "aspect_ratio.csv", {k: [r[k] for r in rows] for k in rows[0]})
     exponents = fitted_exponents(rows)
     command = "python workflows/sph_aspect_ratio.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    write_json(out / "aspect_ratio.json", {
-        "rows": rows, "fitted_exponents": exponents, "H0_m": H0_M, "t_end_s": t_end, "command": command,
-        "code": code,
-        "series": {k: {"channel_width_m": w, "models": m, "dimension": d} for k, (w, m, d) in SERIES.items()
-                   if k in series},
-        "sources": [law.source for _, *laws in CURVES for law in laws] + [
-            f"{BALMFORTH_KERSWELL_2005['citation']}: {BALMFORTH_KERSWELL_2005['note']}"],
-        "channels": {k: c.__dict__ for k, c in CHANNELS.items()}})
+    write_json(
+        out / "aspect_ratio.json",
+        {
+            "rows": rows,
+            "fitted_exponents": exponents,
+            "H0_m": H0_M,
+            "t_end_s": t_end,
+            "command": command,
+            "code": code,
+            "series": {
+                k: {"channel_width_m": w, "models": m, "dimension": d} for k, (w, m, d) in SERIES.items() if k in series
+            },
+            "sources": [law.source for _, *laws in CURVES for law in laws]
+            + [f"{BALMFORTH_KERSWELL_2005['citation']}: {BALMFORTH_KERSWELL_2005['note']}"],
+            "channels": {k: c.__dict__ for k, c in CHANNELS.items()},
+        },
+    )
     plot(rows, out / "aspect_ratio.png")
     (out / "aspect_ratio.md").write_text(markdown(rows, exponents, command, code))
     for r in rows:
-        print(f"{r['series']:17s} a = {r['aspect_ratio']:g} ({1e3 * r['spacing_m']:.3g} mm): (L-L0)/L0 = "
-              f"{r['normalised_runout']:.2f} (Lube {r['lube2005_normalised_runout']:.2f}), H/L0 = "
-              f"{r['normalised_final_height']:.2f} (Lube {r['lube2005_normalised_final_height']:.2f}), "
-              f"angle {r['angle_of_repose_deg']:.1f} deg, at rest {r['at_rest']}")
+        print(
+            f"{r['series']:17s} a = {r['aspect_ratio']:g} ({1e3 * r['spacing_m']:.3g} mm): (L-L0)/L0 = "
+            f"{r['normalised_runout']:.2f} (Lube {r['lube2005_normalised_runout']:.2f}), H/L0 = "
+            f"{r['normalised_final_height']:.2f} (Lube {r['lube2005_normalised_final_height']:.2f}), "
+            f"angle {r['angle_of_repose_deg']:.1f} deg, at rest {r['at_rest']}"
+        )
     print(out / "aspect_ratio.csv")
     return 0
 

@@ -12,6 +12,7 @@ time, with the at-rest threshold).
     python workflows/sph_paper_scene.py --out docs/paper_scene --set output.vtu=false   # ~3 min, 2 cores
     python workflows/sph_paper_scene.py --out paper_check --set sph.t_end_s=0.05   # a short check
 """
+
 import argparse
 import sys
 from pathlib import Path
@@ -20,9 +21,9 @@ import numpy as np
 
 from hybridgran.column.deposit import AT_REST_ENERGY_RATIO
 from hybridgran.column.experiments import LUBE_2005_RUNOUT
+from hybridgran.config.scene import load_scene
 from hybridgran.io.figures import pyplot, save_png
 from hybridgran.io.files import atomic_path, read_csv, write_json
-from hybridgran.config.scene import load_scene
 from hybridgran.sph.run import run_collapse
 
 PAPER_ANGLE_DEG = 25.0
@@ -42,28 +43,66 @@ def targets(summary, energy):
     lube = LUBE_2005_RUNOUT(a)
     wall = summary["wall_time_s"]
     return [
-        ("wall time to rest, 2 cores (s)", f"{wall:.0f}" if summary["at_rest"] else f"{wall:.0f} to t_max, not at rest",
-         f"<= {TARGET_WALL_S:g}", bool(summary["at_rest"] and wall <= TARGET_WALL_S)),
+        (
+            "wall time to rest, 2 cores (s)",
+            f"{wall:.0f}" if summary["at_rest"] else f"{wall:.0f} to t_max, not at rest",
+            f"<= {TARGET_WALL_S:g}",
+            bool(summary["at_rest"] and wall <= TARGET_WALL_S),
+        ),
         ("particles, steps", f"{summary['n_particles']}, {summary['n_steps']}", "9360", summary["n_particles"] == 9360),
-        ("particle-steps per second: all particles, awake ones", f"{summary['particle_steps_per_s']:.3g}, "
-                                                                f"{summary['awake_particle_steps_per_s']:.3g}", "", None),
-        ("kinetic / released potential energy at the end", f"{ratio[-1]:.2g}", f"< {AT_REST_ENERGY_RATIO:g}",
-         bool(ratio[-1] < AT_REST_ENERGY_RATIO)),
-        ("first output time below the at-rest ratio (s)", f"{energy['time_s'][below[0]]:.2f}" if len(below) else "never",
-         "", None),
-        ("angle of repose (deg)", f"{summary['angle_of_repose_deg']:.1f}", f"{PAPER_ANGLE_DEG:g} (paper)",
-         bool(abs(summary["angle_of_repose_deg"] - PAPER_ANGLE_DEG) <= 2.0)),
-        (f"(L_inf - L0)/L0 at a = {a:.2f}", f"{summary['normalised_runout']:.2f}",
-         f"{lube:.2f} (Lube et al. 2005)", None),
+        (
+            "particle-steps per second: all particles, awake ones",
+            f"{summary['particle_steps_per_s']:.3g}, {summary['awake_particle_steps_per_s']:.3g}",
+            "",
+            None,
+        ),
+        (
+            "kinetic / released potential energy at the end",
+            f"{ratio[-1]:.2g}",
+            f"< {AT_REST_ENERGY_RATIO:g}",
+            bool(ratio[-1] < AT_REST_ENERGY_RATIO),
+        ),
+        (
+            "first output time below the at-rest ratio (s)",
+            f"{energy['time_s'][below[0]]:.2f}" if len(below) else "never",
+            "",
+            None,
+        ),
+        (
+            "angle of repose (deg)",
+            f"{summary['angle_of_repose_deg']:.1f}",
+            f"{PAPER_ANGLE_DEG:g} (paper)",
+            bool(abs(summary["angle_of_repose_deg"] - PAPER_ANGLE_DEG) <= 2.0),
+        ),
+        (
+            f"(L_inf - L0)/L0 at a = {a:.2f}",
+            f"{summary['normalised_runout']:.2f}",
+            f"{lube:.2f} (Lube et al. 2005)",
+            None,
+        ),
         ("final height H_inf/L0", f"{summary['normalised_final_height']:.2f}", "", None),
     ]
 
 
 def write_outputs(out, summary, energy, rows):
-    write_json(out / "targets.json", {"rows": [dict(zip(("quantity", "measured", "target", "met"), r)) for r in rows],
-                                      "summary": {k: summary[k] for k in ("runout_m", "final_height_m",
-                                                                          "angle_of_repose_deg", "at_rest",
-                                                                          "wall_time_s", "n_steps", "t_end_s")}})
+    write_json(
+        out / "targets.json",
+        {
+            "rows": [dict(zip(("quantity", "measured", "target", "met"), r)) for r in rows],
+            "summary": {
+                k: summary[k]
+                for k in (
+                    "runout_m",
+                    "final_height_m",
+                    "angle_of_repose_deg",
+                    "at_rest",
+                    "wall_time_s",
+                    "n_steps",
+                    "t_end_s",
+                )
+            },
+        },
+    )
     lines = ["| quantity | measured | target | met |", "| --- | --- | --- | --- |"]
     lines += [f"| {q} | {m} | {t} | {'' if ok is None else ('yes' if ok else 'no')} |" for q, m, t, ok in rows]
     with atomic_path(out / "targets.md") as tmp:

@@ -12,22 +12,31 @@ is installed, else a process pool.
 Writes OUT/stability.json (cases, counts, margin of the default dt factor), OUT/stability.csv and
 OUT/stability_map.png.
 """
+
 import argparse
 import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 
-SMOKE = {"dt_factors": (1.0, 3.0), "spacings": (2.5e-3,), "aspect_ratios": (2.0,), "packings": (),
-         "stiffness": (), "long_factor": 0.0, "disorder": 0.0, "timeout_s": 120.0}
+SMOKE = {
+    "dt_factors": (1.0, 3.0),
+    "spacings": (2.5e-3,),
+    "aspect_ratios": (2.0,),
+    "packings": (),
+    "stiffness": (),
+    "long_factor": 0.0,
+    "disorder": 0.0,
+    "timeout_s": 120.0,
+}
 
 
 def run_sweep(out, *, smoke=False, scene="one-sided", workers=2, scheduler=None, grid_overrides=None):
-    from hybridgran.bench.suite import SUITES
     from hybridgran.bench.plots import stability_map
     from hybridgran.bench.stability import build_cases, map_cases, summarise
+    from hybridgran.bench.suite import SUITES
     from hybridgran.bench.tables import write_tables
-    from hybridgran.io.files import write_json
     from hybridgran.config.scene import load_scene
+    from hybridgran.io.files import write_json
 
     suite = SUITES["smoke" if smoke else "full"]
     grid = suite.stability if not smoke else replace(suite.stability, **SMOKE)
@@ -58,9 +67,11 @@ def main(argv=None):
     args = p.parse_args(argv)
     s = run_sweep(args.out, smoke=args.smoke, scene=args.scene, workers=args.workers, scheduler=args.scheduler)
     c = s["counts"]
-    print(f"{s['n_cases']} cases: {c['stable']} stable, {c['unstable-diagnosed']} unstable-diagnosed, "
-          f"{c['crashed']} crashed; margin of dt factor {s['default_dt_factor']:g}: "
-          f"{'>= ' if s['margin_censored'] else ''}{s['margin']} ({s['scheduler']})")
+    print(
+        f"{s['n_cases']} cases: {c['stable']} stable, {c['unstable-diagnosed']} unstable-diagnosed, "
+        f"{c['crashed']} crashed; margin of dt factor {s['default_dt_factor']:g}: "
+        f"{'>= ' if s['margin_censored'] else ''}{s['margin']} ({s['scheduler']})"
+    )
     for case in s["crashed_cases"]:
         print(f"crashed: {case['label']}: {case['reason']}")
     return 1 if c["crashed"] else 0

@@ -1,6 +1,7 @@
 """The bench's convergence studies: SPH at each (spacing, dt factor), the LAMMPS collapse at each
 (grain diameter, dt factor) and the shear cell at other particle counts and Vs; errors against the
 most accurate run of each study, and the SPH's against a DEM reference when one is given."""
+
 import json
 import math
 import os
@@ -9,8 +10,19 @@ from dataclasses import replace
 from pathlib import Path
 
 from hybridgran.bench.context import fill_errors, make_row, skipped
-from hybridgran.bench.runs import (ERROR_KEYS, REPEAT_DISORDER, REPEAT_STUDY, RunResult, collect_result, deposit_errors,
-                                   finished_case, largest_errors, observed_order, perturbed, record_case)
+from hybridgran.bench.runs import (
+    ERROR_KEYS,
+    REPEAT_DISORDER,
+    REPEAT_STUDY,
+    RunResult,
+    collect_result,
+    deposit_errors,
+    finished_case,
+    largest_errors,
+    observed_order,
+    perturbed,
+    record_case,
+)
 from hybridgran.io.files import read_json
 
 
@@ -25,16 +37,24 @@ def sph_convergence(ctx):
             label = f"sph_dx{dx * 1e3:.3g}mm_dt{dt:g}"
             ctx.say(f"SPH {label}")
             settings = {**s.sph_settings, "sph.spacing_m": dx, "sph.dt_factor": dt}
-            results[(dx, dt)] = run_collapse_case(label, s.scene, settings, ctx.work / label,
-                                                  timeout_s=s.case_timeout_s, resume=ctx.resume)
+            results[(dx, dt)] = run_collapse_case(
+                label, s.scene, settings, ctx.work / label, timeout_s=s.case_timeout_s, resume=ctx.resume
+            )
     ref_key = (min(s.spacings), min(s.dt_factors))
     ref = results[ref_key]
     dem = load_reference(ctx.dem_reference) if ctx.dem_reference else None
     rows = []
     for (dx, dt), res in results.items():
-        row = make_row("sph", "convergence", res, dx, "m (particle spacing)", dt,
-                       is_default=(math.isclose(dx, s.default_spacing) and math.isclose(dt, s.default_dt_factor)),
-                       is_reference=(dx, dt) == ref_key)
+        row = make_row(
+            "sph",
+            "convergence",
+            res,
+            dx,
+            "m (particle spacing)",
+            dt,
+            is_default=(math.isclose(dx, s.default_spacing) and math.isclose(dt, s.default_dt_factor)),
+            is_reference=(dx, dt) == ref_key,
+        )
         fill_errors(row, *deposit_errors(res, ref))
         if (dx, dt) == ref_key:
             for key in ERROR_KEYS:
@@ -43,11 +63,17 @@ def sph_convergence(ctx):
         rows.append(row)
     ctx.rows += rows
     orders = convergence_orders(rows, s.dt_factors, min(s.dt_factors))
-    spread = reference_spread(ctx, ref, {**s.sph_settings, "sph.spacing_m": ref_key[0], "sph.dt_factor": ref_key[1]},
-                              ref_key)
-    return {"reference": ref.label, "reference_status": ref.status, "observed_order": orders, **spread,
-            "dem_reference": str(ctx.dem_reference) if ctx.dem_reference else None,
-            "dem_reference_status": (dem.status if dem else "not given (--dem-reference DIR)")}
+    spread = reference_spread(
+        ctx, ref, {**s.sph_settings, "sph.spacing_m": ref_key[0], "sph.dt_factor": ref_key[1]}, ref_key
+    )
+    return {
+        "reference": ref.label,
+        "reference_status": ref.status,
+        "observed_order": orders,
+        **spread,
+        "dem_reference": str(ctx.dem_reference) if ctx.dem_reference else None,
+        "dem_reference_status": (dem.status if dem else "not given (--dem-reference DIR)"),
+    }
 
 
 def reference_spread(ctx, ref, settings, ref_key):
@@ -61,8 +87,9 @@ def reference_spread(ctx, ref, settings, ref_key):
     for seed in range(1, s.reference_repeats + 1):
         label = f"{ref.label}_repeat{seed}"
         ctx.say(f"SPH {label} (reference from a start perturbed by {REPEAT_DISORDER:g} spacings)")
-        res = run_collapse_case(label, s.scene, perturbed(settings, seed), ctx.work / label, timeout_s=s.case_timeout_s,
-                                resume=ctx.resume)
+        res = run_collapse_case(
+            label, s.scene, perturbed(settings, seed), ctx.work / label, timeout_s=s.case_timeout_s, resume=ctx.resume
+        )
         row = make_row("sph", REPEAT_STUDY, res, ref_key[0], "m (particle spacing)", ref_key[1], seed=seed)
         fill_errors(row, *deposit_errors(res, ref))
         _dem_errors(row, res, None, None)
@@ -70,16 +97,20 @@ def reference_spread(ctx, ref, settings, ref_key):
     ctx.rows += rows
     spread = largest_errors([{k: r[k] for k in ERROR_KEYS} for r in rows])
     ctx.reference_spread = spread
-    return {"reference_repeats": len(rows), "reference_repeat_disorder": REPEAT_DISORDER,
-            "reference_spread": spread if rows else None}
+    return {
+        "reference_repeats": len(rows),
+        "reference_repeat_disorder": REPEAT_DISORDER,
+        "reference_spread": spread if rows else None,
+    }
 
 
 def convergence_orders(rows, dt_factors, ref_dt):
     """Observed order of each error measure, per dt factor series (the reference's series excludes it)."""
     out = {}
     for dt in dt_factors:
-        series = sorted((r for r in rows if r["dt_factor"] == dt and not r["is_reference"]),
-                        key=lambda r: -r["resolution"])
+        series = sorted(
+            (r for r in rows if r["dt_factor"] == dt and not r["is_reference"]), key=lambda r: -r["resolution"]
+        )
         for key in ERROR_KEYS:
             p, n, why = observed_order([r["resolution"] for r in series], [r[key] for r in series])
             out.setdefault(f"dt_factor={dt:g}", {})[key] = {"order": p, "n_points": n, "reason": why or None}
@@ -123,8 +154,8 @@ def _scene_mismatch(run, ref):
 # ---- DEM convergence -------------------------------------------------------------------------------------
 def dem_convergence(ctx):
     """LAMMPS collapse at each (grain diameter, dt factor); errors vs the finest grains at the default factor."""
-    from hybridgran.bench.runs import run_collapse_case
     from hybridgran import engines
+    from hybridgran.bench.runs import run_collapse_case
 
     s = ctx.suite
     if not s.dem_grid:
@@ -136,36 +167,49 @@ def dem_convergence(ctx):
         label = f"dem_d{d * 1e3:.3g}mm_dt{dt:g}"
         ctx.say(f"DEM {label}")
         settings = {**s.dem_settings, "dem.grain_diameter_m": d, "dem.dt_factor": dt}
-        results[(d, dt)] = run_collapse_case(label, s.scene, settings, ctx.work / label, engine="lammps",
-                                             timeout_s=s.case_timeout_s, resume=ctx.resume)
+        results[(d, dt)] = run_collapse_case(
+            label, s.scene, settings, ctx.work / label, engine="lammps", timeout_s=s.case_timeout_s, resume=ctx.resume
+        )
     finest = min(d for d, _ in s.dem_grid)
-    ref_dt = s.dem_default[1] if (finest, s.dem_default[1]) in results else min(dt for d, dt in s.dem_grid if d == finest)
+    ref_dt = (
+        s.dem_default[1] if (finest, s.dem_default[1]) in results else min(dt for d, dt in s.dem_grid if d == finest)
+    )
     ref_key = (finest, ref_dt)
     ref = results[ref_key]
     rows = []
     for (d, dt), res in results.items():
-        row = make_row("dem", "convergence", res, d, "m (grain diameter)", dt,
-                       is_default=(d, dt) == tuple(s.dem_default), is_reference=(d, dt) == ref_key,
-                       grain_diameter_m=res.value("grain_diameter_m") or d)
+        row = make_row(
+            "dem",
+            "convergence",
+            res,
+            d,
+            "m (grain diameter)",
+            dt,
+            is_default=(d, dt) == tuple(s.dem_default),
+            is_reference=(d, dt) == ref_key,
+            grain_diameter_m=res.value("grain_diameter_m") or d,
+        )
         fill_errors(row, *deposit_errors(res, ref))
         if (d, dt) == ref_key:
             for key in ERROR_KEYS:
                 row[key] = 0.0
         row.setdefault("error_reasons", {}).update(
-            {k + "_dem": "a DEM run: its errors are against the finest DEM run (err_*)" for k in ERROR_KEYS})
+            {k + "_dem": "a DEM run: its errors are against the finest DEM run (err_*)" for k in ERROR_KEYS}
+        )
         rows.append(row)
     ctx.rows += rows
     series_dt = [dt for dt in {dt for _, dt in s.dem_grid}]
     orders = {}
     for dt in series_dt:
-        series = sorted((r for r in rows if r["dt_factor"] == dt and not r["is_reference"]), key=lambda r: -r["resolution"])
+        series = sorted(
+            (r for r in rows if r["dt_factor"] == dt and not r["is_reference"]), key=lambda r: -r["resolution"]
+        )
         for key in ERROR_KEYS:
             p, n, why = observed_order([r["resolution"] for r in series], [r[key] for r in series])
             orders.setdefault(f"dt_factor={dt:g}", {})[key] = {"order": p, "n_points": n, "reason": why or None}
     if ctx.dem_reference is None and ref.ok:
         ctx.dem_reference_run = ref
-    return {"reference": ref.label, "reference_status": ref.status, "observed_order": orders,
-            "engine": "lammps"}
+    return {"reference": ref.label, "reference_status": ref.status, "observed_order": orders, "engine": "lammps"}
 
 
 # ---- shear cell -----------------------------------------------------------------------------------
@@ -196,8 +240,15 @@ def shear_convergence(ctx):
         ctx.say(f"shear cell {label}")
         start = time.perf_counter()
         try:
-            summary = calibrate("paper", ("settled",), ctx.work / label, jobs=1, nprocs=min(2, os.cpu_count() or 1),
-                                progress=False, overrides=overrides)
+            summary = calibrate(
+                "paper",
+                ("settled",),
+                ctx.work / label,
+                jobs=1,
+                nprocs=min(2, os.cpu_count() or 1),
+                progress=False,
+                overrides=overrides,
+            )
             runs[label] = (cfg, summary, time.perf_counter() - start, "")
             record_case(ctx.work / label, command, 0, runs[label][2])
         except Exception as exc:  # noqa: BLE001 - one failed calibration is a row, not the end of the bench
@@ -216,18 +267,30 @@ def shear_convergence(ctx):
         refs[study] = ref_label
         ref_summary = members[ref_label][1]
         for label, (cfg, summary, wall, why) in members.items():
-            res = RunResult(label, ctx.work / label, "ok" if summary else "failed", wall, message=why,
-                            resumed=label in reused)
-            row = make_row("shearcell", f"shear cell {study}", res, key(cfg),
-                           "m/s (Vs)" if study == "Vs" else "grains", cfg.dt_factor,
-                           is_default=label == f"shear_n{n_paper}_vs{PRESETS['paper'].velocity_mps * 1e3:g}mmps",
-                           is_reference=label == ref_label, velocity_mps=cfg.velocity_mps, n_particles=cfg.natoms)
+            res = RunResult(
+                label, ctx.work / label, "ok" if summary else "failed", wall, message=why, resumed=label in reused
+            )
+            row = make_row(
+                "shearcell",
+                f"shear cell {study}",
+                res,
+                key(cfg),
+                "m/s (Vs)" if study == "Vs" else "grains",
+                cfg.dt_factor,
+                is_default=label == f"shear_n{n_paper}_vs{PRESETS['paper'].velocity_mps * 1e3:g}mmps",
+                is_reference=label == ref_label,
+                velocity_mps=cfg.velocity_mps,
+                n_particles=cfg.natoms,
+            )
             not_collapse = "a shear cell has no deposit"
             row["error_reasons"] = {k: not_collapse for k in ERROR_KEYS + tuple(k + "_dem" for k in ERROR_KEYS)}
             if summary:
                 row["lammps_time_s"] = summary.get("lammps_time_s")
-                row["python_overhead_rel"] = ((summary["wall_time_s"] - summary["lammps_time_s"]) / summary["lammps_time_s"]
-                                              if summary.get("lammps_time_s") else None)
+                row["python_overhead_rel"] = (
+                    (summary["wall_time_s"] - summary["lammps_time_s"]) / summary["lammps_time_s"]
+                    if summary.get("lammps_time_s")
+                    else None
+                )
             if summary and ref_summary:
                 row.update(law_change(ctx.work / ref_label / "law.json", ctx.work / label / "law.json"))
                 tp = summary["packings"]["settled"]["steady_tau_over_P"]
@@ -239,9 +302,21 @@ def shear_convergence(ctx):
                 row["error_reasons"]["err_tau_over_p_rel"] = why or "reference failed"
             rows.append(row)
     ctx.rows += rows
-    return {"references": refs, "packing": "settled", "preset": "paper, with the overrides of each row",
-            "runs": {k: {"natoms": v[0].natoms, "velocity_mps": v[0].velocity_mps, "wall_time_s": v[2],
-                         "status": "ok" if v[1] else "failed", "reason": v[3] or None} for k, v in runs.items()}}
+    return {
+        "references": refs,
+        "packing": "settled",
+        "preset": "paper, with the overrides of each row",
+        "runs": {
+            k: {
+                "natoms": v[0].natoms,
+                "velocity_mps": v[0].velocity_mps,
+                "wall_time_s": v[2],
+                "status": "ok" if v[1] else "failed",
+                "reason": v[3] or None,
+            }
+            for k, v in runs.items()
+        },
+    }
 
 
 def law_change(ref_path, path, n=40):
@@ -261,6 +336,7 @@ def law_change(ref_path, path, n=40):
     for k in range(6):
         scale = np.abs(a_ref[:, k])
         good = scale > 1e-12 * max(1.0, float(scale.max()))
-        out[f"err_A{k + 1}_rel"] = float(np.median(np.abs(a[good, k] - a_ref[good, k]) / scale[good])) if good.any() else None
+        out[f"err_A{k + 1}_rel"] = (
+            float(np.median(np.abs(a[good, k] - a_ref[good, k]) / scale[good])) if good.any() else None
+        )
     return out
-

@@ -20,6 +20,7 @@ kernel support 2h (strictly), on the state at the end of the timed steps, counte
 whatever the number of passes the scheme makes (PySPH's EPEC integrator evaluates twice a step; the
 boundary particles' own continuity loop is not counted, as our wall dummies' loops are not).
 """
+
 import json
 import os
 import shutil
@@ -43,13 +44,15 @@ def find_pysph():
         if not shutil.which(python) and not Path(python).is_file():
             reasons.append(f"{python}: not found")
             continue
-        proc = subprocess.run([python, "-c", "import pysph; print(pysph.__version__)"], capture_output=True,
-                              text=True, timeout=120)
+        proc = subprocess.run(
+            [python, "-c", "import pysph; print(pysph.__version__)"], capture_output=True, text=True, timeout=120
+        )
         if proc.returncode == 0:
             return python, proc.stdout.strip()
         reasons.append(f"{python}: pysph not importable")
-    return None, "; ".join(reasons) + (" (set HYBRIDGRAN_PYSPH_PYTHON, or run workflows/bench.py --install-pysph)"
-                                       if not env else "")
+    return None, "; ".join(reasons) + (
+        " (set HYBRIDGRAN_PYSPH_PYTHON, or run workflows/bench.py --install-pysph)" if not env else ""
+    )
 
 
 def install_pysph(venv_dir):
@@ -61,8 +64,9 @@ def install_pysph(venv_dir):
     python = venv_dir / "bin" / "python"
     if not python.exists():
         subprocess.run([sys.executable, "-m", "venv", str(venv_dir)], check=True)
-    subprocess.run([str(python), "-m", "pip", "install", "-q", "numpy", "scipy", "cython<3.1", "mako", "setuptools"],
-                   check=True)
+    subprocess.run(
+        [str(python), "-m", "pip", "install", "-q", "numpy", "scipy", "cython<3.1", "mako", "setuptools"], check=True
+    )
     subprocess.run([str(python), "-m", "pip", "install", f"pysph=={PYSPH_VERSION}"], check=True)
     return python
 
@@ -79,16 +83,27 @@ def pysph_dam_break(work_dir, quick=True, timeout_s=900):
     dx, steps = (0.02, 200) if quick else (0.02, 1000)  # 5,000 fluid particles: our paper scene has 3,120
     env = dict(os.environ, OMP_NUM_THREADS="1")
     try:
-        proc = subprocess.run([python, str(script), str(dx), str(steps), str(work_dir)], capture_output=True,
-                              text=True, timeout=timeout_s, cwd=work_dir, env=env)
+        proc = subprocess.run(
+            [python, str(script), str(dx), str(steps), str(work_dir)],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            cwd=work_dir,
+            env=env,
+        )
     except subprocess.TimeoutExpired:
         return {"status": "unavailable", "reason": f"pysph: unavailable (timeout after {timeout_s} s)"}
     (work_dir / "pysph.log").write_text(proc.stdout + "\n" + proc.stderr)
     for line in proc.stdout.splitlines():
         if line.startswith("BENCH-RESULT "):
-            out = json.loads(line[len("BENCH-RESULT "):])
-            out.update(status="ok", version=version, python=python, threads=1, case="2-D dam break, WCSPH, "
-                       "Wendland quintic, h and m from dx")
+            out = json.loads(line[len("BENCH-RESULT ") :])
+            out.update(
+                status="ok",
+                version=version,
+                python=python,
+                threads=1,
+                case="2-D dam break, WCSPH, Wendland quintic, h and m from dx",
+            )
             return out
     tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
     return {"status": "unavailable", "reason": f"pysph: unavailable (run failed: {tail[0][:300]})"}

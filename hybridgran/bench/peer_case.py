@@ -1,6 +1,7 @@
 """The PySPH peer case (:mod:`hybridgran.bench.peer`): PySPH's 2-D dam break, timed; a script run by
 the interpreter that has PySPH, which need not have hybridgran, so it imports numpy, scipy and PySPH
 only. Usage: ``python peer_case.py DX N_STEPS OUT_DIR``; prints ``BENCH-RESULT {json}``."""
+
 import json
 import sys
 import time
@@ -32,7 +33,7 @@ def dam_break(dx, n_steps, out):
     dt = 0.125 * h / co
 
     def block(x0, x1, y0, y1):
-        x, y = np.mgrid[x0 + dx / 2:x1:dx, y0 + dx / 2:y1:dx]
+        x, y = np.mgrid[x0 + dx / 2 : x1 : dx, y0 + dx / 2 : y1 : dx]
         return x.ravel(), y.ravel()
 
     class DamBreak(Application):
@@ -47,12 +48,26 @@ def dam_break(dx, n_steps, out):
             return [fluid, boundary]
 
         def create_scheme(self):
-            return WCSPHScheme(["fluid"], ["boundary"], dim=2, rho0=ro, c0=co, h0=h, hdx=hdx, gy=-g,
-                               alpha=0.1, beta=0.0, gamma=7.0, hg_correction=True, tensile_correction=False)
+            return WCSPHScheme(
+                ["fluid"],
+                ["boundary"],
+                dim=2,
+                rho0=ro,
+                c0=co,
+                h0=h,
+                hdx=hdx,
+                gy=-g,
+                alpha=0.1,
+                beta=0.0,
+                gamma=7.0,
+                hg_correction=True,
+                tensile_correction=False,
+            )
 
         def configure_scheme(self):
-            self.scheme.configure_solver(kernel=WendlandQuintic(dim=2), dt=dt, tf=n_steps * dt,
-                                         adaptive_timestep=False, pfreq=10 ** 9)
+            self.scheme.configure_solver(
+                kernel=WendlandQuintic(dim=2), dt=dt, tf=n_steps * dt, adaptive_timestep=False, pfreq=10**9
+            )
 
     app = DamBreak(fname="dam_break")
     start = time.perf_counter()
@@ -72,11 +87,20 @@ def dam_break(dx, n_steps, out):
     support = 2.0 * h  # WendlandQuintic's radius_scale
     pairs = pairs_within(pts, nf, support)
     return {
-        "n_particles": nf, "n_boundary": len(boundary.x), "n_steps": steps, "dx_m": dx, "h_m": h,
-        "support_m": support, "dt_s": dt, "wall_time_s": wall, "setup_and_compile_wall_time_s": setup_time,
-        "pairs_per_step": pairs, "neighbours_per_particle": pairs / nf,
+        "n_particles": nf,
+        "n_boundary": len(boundary.x),
+        "n_steps": steps,
+        "dx_m": dx,
+        "h_m": h,
+        "support_m": support,
+        "dt_s": dt,
+        "wall_time_s": wall,
+        "setup_and_compile_wall_time_s": setup_time,
+        "pairs_per_step": pairs,
+        "neighbours_per_particle": pairs / nf,
         "particle_steps_per_s": nf * steps / wall,
-        "pair_interactions_per_s": pairs * steps / wall}
+        "pair_interactions_per_s": pairs * steps / wall,
+    }
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@
 * DEM overhead: ``hybridgran crosscheck`` (deck generation, the engine, post-processing, outputs) over
   the same deck with the same ``-var`` values run bare with ``lmp -in`` (target <= 5 %).
 """
+
 import json
 import math
 import os
@@ -37,7 +38,7 @@ import numpy as np
 from hybridgran.bench.runs import child_env, run_child, settings_args
 
 QUIET_OUTPUT = {"output.vtu": False, "output.figures": False, "sph.checkpoint_every": 0}
-THROUGHPUT_BLOCKS = 5   # alternating blocks of steps and of bound sums; each side's fastest counts
+THROUGHPUT_BLOCKS = 5  # alternating blocks of steps and of bound sums; each side's fastest counts
 # the step's two passes over the neighbour table (velocity gradient, momentum equation): the step
 # breakdown's bound time over theirs is the sph_vs_bound a step of these two loops alone would have
 PAIR_LOOP_KERNELS = ("velocity_gradient_", "accelerations_")
@@ -105,11 +106,14 @@ def _bound_kernel(run, p):
     nl = run.stepper.nl
     h = run.setup.h
     if run.setup.dim == 3:
+
         def bound():
             summation_density_3d(p.pos, p.mass, p.nf, nl.nbr, nl.nnb, h, nl.mirror_depth)
     else:
+
         def bound():
             summation_density_2d(p.pos, p.mass, p.nf, nl.nbr, nl.nnb, h)
+
     bound()
     return bound
 
@@ -125,7 +129,7 @@ def _time_interleaved(run, p, n_steps, blocks=THROUGHPUT_BLOCKS):
         wall, p, n_pairs = _time_steps(run, p, per_block)
         step_best = min(step_best, wall)
         pairs.append(n_pairs)
-        bound = _bound_kernel(run, p)   # over the table the steps left
+        bound = _bound_kernel(run, p)  # over the table the steps left
         start = time.perf_counter()
         for _ in range(per_block):
             bound()
@@ -171,7 +175,7 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
 
     run = _settled_run(scene, settings)
     p = run.p
-    _, p, _ = _time_steps(run, p, warm_steps)   # compile / load kernels, leave the settled transient
+    _, p, _ = _time_steps(run, p, warm_steps)  # compile / load kernels, leave the settled transient
     max_threads = numba.config.NUMBA_NUM_THREADS
     usable = [t for t in threads if t <= max_threads]
     rows = []
@@ -182,7 +186,7 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
             if order == "random":
                 # the bench's only intervention in the solver: turn its periodic re-sort off so that a
                 # shuffled particle order stays shuffled during the measurement
-                run.stepper.resort_every = 10 ** 12
+                run.stepper.resort_every = 10**12
                 rng = np.random.default_rng(seed)
                 p = reorder(p, rng.permutation(p.nf))
                 run.stepper.nl.build(p.pos, p.nf)
@@ -190,61 +194,93 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
                 numba.set_num_threads(nt)
                 _time_steps(run, p, 3)
                 wall, bound_wall, p, pairs = _time_interleaved(run, p, n_steps)
-                table = int(run.stepper.nl.nnb[:p.nf].sum())
+                table = int(run.stepper.nl.nnb[: p.nf].sum())
                 sph_pairs_per_s = pairs * n_steps / wall
                 bound_pairs_per_s = pairs * n_steps / bound_wall
-                rows.append({
-                    "solver": "sph", "order": order, "threads": nt, "n_particles": int(p.nf),
-                    "n_wall_particles": int(len(p.pos) - p.nf), "n_steps": n_steps,
-                    "pairs_per_step": pairs, "table_entries_per_step": table,
-                    "neighbours_per_particle": pairs / max(1, p.nf),
-                    "wall_time_s": wall, "step_time_s": wall / n_steps, "timed_blocks": THROUGHPUT_BLOCKS,
-                    "particle_steps_per_s": p.nf * n_steps / wall,
-                    "pair_interactions_per_s": sph_pairs_per_s,
-                    "bound_wall_time_s": bound_wall, "bound_pair_interactions_per_s": bound_pairs_per_s,
-                    "bound_particle_steps_per_s": p.nf * n_steps / bound_wall,
-                    "sph_vs_bound": sph_pairs_per_s / bound_pairs_per_s,
-                })
+                rows.append(
+                    {
+                        "solver": "sph",
+                        "order": order,
+                        "threads": nt,
+                        "n_particles": int(p.nf),
+                        "n_wall_particles": int(len(p.pos) - p.nf),
+                        "n_steps": n_steps,
+                        "pairs_per_step": pairs,
+                        "table_entries_per_step": table,
+                        "neighbours_per_particle": pairs / max(1, p.nf),
+                        "wall_time_s": wall,
+                        "step_time_s": wall / n_steps,
+                        "timed_blocks": THROUGHPUT_BLOCKS,
+                        "particle_steps_per_s": p.nf * n_steps / wall,
+                        "pair_interactions_per_s": sph_pairs_per_s,
+                        "bound_wall_time_s": bound_wall,
+                        "bound_pair_interactions_per_s": bound_pairs_per_s,
+                        "bound_particle_steps_per_s": p.nf * n_steps / bound_wall,
+                        "sph_vs_bound": sph_pairs_per_s / bound_pairs_per_s,
+                    }
+                )
     finally:
         run.stepper.resort_every = saved_resort
         numba.set_num_threads(max_threads)
     breakdown = None
     try:
-        p = reorder(p, np.argsort(run.stepper.nl.cell[:p.nf], kind="stable")) if unsorted else p
+        p = reorder(p, np.argsort(run.stepper.nl.cell[: p.nf], kind="stable")) if unsorted else p
         run.stepper.nl.build(p.pos, p.nf)
         per_kernel, step_s, p = step_breakdown(run, p, max(10, n_steps // 2))
         bound_s = _fastest_bound_sum(run, p)
         loops_s = sum(v for k, v in per_kernel.items() if k.split(".")[-1].startswith(PAIR_LOOP_KERNELS))
-        breakdown = {"threads": max_threads, "step_time_s": step_s, "per_step_s": per_kernel,
-                     "share": {k: v / step_s for k, v in per_kernel.items()},
-                     "python_between_calls_share": 1.0 - sum(per_kernel.values()) / step_s,
-                     "bound_sum_s": bound_s, "pair_loops_s": loops_s,
-                     "pair_loops_cap_sph_vs_bound": bound_s / loops_s if loops_s > 0 else None}
+        breakdown = {
+            "threads": max_threads,
+            "step_time_s": step_s,
+            "per_step_s": per_kernel,
+            "share": {k: v / step_s for k, v in per_kernel.items()},
+            "python_between_calls_share": 1.0 - sum(per_kernel.values()) / step_s,
+            "bound_sum_s": bound_s,
+            "pair_loops_s": loops_s,
+            "pair_loops_cap_sph_vs_bound": bound_s / loops_s if loops_s > 0 else None,
+        }
     except Exception as exc:  # noqa: BLE001 - a diagnostic only
         breakdown = {"reason": f"{type(exc).__name__}: {exc}"}
     try:
         layer = numba.threading_layer()
     except ValueError:
         layer = None
-    out = {"rows": rows, "step_breakdown": breakdown, "threading_layer": layer, "numba_num_threads": max_threads,
-           "skipped_threads": [t for t in threads if t not in usable],
-           "definition": "pair interaction = a moving particle and a neighbour closer than the kernel support 2h, "
-                         "counted once per step (the table also holds the skin); "
-                         "bound = bare Numba density summation over the same table and particle order",
-           "target_sph_vs_bound": 0.5}
+    out = {
+        "rows": rows,
+        "step_breakdown": breakdown,
+        "threading_layer": layer,
+        "numba_num_threads": max_threads,
+        "skipped_threads": [t for t in threads if t not in usable],
+        "definition": "pair interaction = a moving particle and a neighbour closer than the kernel support 2h, "
+        "counted once per step (the table also holds the skin); "
+        "bound = bare Numba density summation over the same table and particle order",
+        "target_sph_vs_bound": 0.5,
+    }
     sorted_rows = [r for r in rows if r["order"] == "cell-sorted"]
     if sorted_rows:
         best = max(sorted_rows, key=lambda r: r["pair_interactions_per_s"])
-        out["best"] = {k: best[k] for k in ("threads", "particle_steps_per_s", "pair_interactions_per_s",
-                                            "sph_vs_bound", "bound_pair_interactions_per_s")}
+        out["best"] = {
+            k: best[k]
+            for k in (
+                "threads",
+                "particle_steps_per_s",
+                "pair_interactions_per_s",
+                "sph_vs_bound",
+                "bound_pair_interactions_per_s",
+            )
+        }
         if len(sorted_rows) > 1:
             one = next((r for r in sorted_rows if r["threads"] == 1), None)
             if one:
-                out["thread_speedup"] = {r["threads"]: r["pair_interactions_per_s"] / one["pair_interactions_per_s"]
-                                         for r in sorted_rows}
+                out["thread_speedup"] = {
+                    r["threads"]: r["pair_interactions_per_s"] / one["pair_interactions_per_s"] for r in sorted_rows
+                }
         rnd = {r["threads"]: r for r in rows if r["order"] == "random"}
-        out["unsorted_cost"] = {nt: sr["pair_interactions_per_s"] / rnd[nt]["pair_interactions_per_s"]
-                                for nt, sr in ((r["threads"], r) for r in sorted_rows) if nt in rnd}
+        out["unsorted_cost"] = {
+            nt: sr["pair_interactions_per_s"] / rnd[nt]["pair_interactions_per_s"]
+            for nt, sr in ((r["threads"], r) for r in sorted_rows)
+            if nt in rnd
+        }
     return out
 
 
@@ -308,8 +344,9 @@ def memory_probe(scene, settings, n_particles, steps=3):
     """In this process: a warm-up run of ~200 particles (quasi-3-D: MIN_3D_PARTICLES; Numba kernels
     loaded or compiled, so the compiler's memory is in the baseline, not in the measurement), then a
     run of ~n_particles on the same bed (:func:`resolution_for` the count; walls in place, no
-    settling) for a few steps and one output frame (VTU and figures off: no meshio or matplotlib). Returns the peak memory of the big
-    run over the baseline, as RSS growth and as tracemalloc's peak (numpy and Python allocations),
+    settling) for a few steps and one output frame (VTU and figures off: no meshio or matplotlib).
+    Returns the peak memory of the big run over the baseline, as RSS growth and as tracemalloc's peak
+    (numpy and Python allocations),
     the bytes of the solver's own arrays at the end (particles and neighbour table), per granular
     particle, and the wall time of building the setup and of the steps. The RSS peak is that of the
     big run alone where Linux lets the peak be reset (else the process's, warm-up included)."""
@@ -333,9 +370,14 @@ def memory_probe(scene, settings, n_particles, steps=3):
         stepped = time.perf_counter()
         run.p = p
         run.output()
-        return {"n_particles": p.nf, "n_wall_particles": len(p.pos) - p.nf,
-                "solver_array_bytes": array_bytes(p, run.stepper.nl), "build_wall_time_s": built - start,
-                "steps_wall_time_s": stepped - built, "n_steps": steps}
+        return {
+            "n_particles": p.nf,
+            "n_wall_particles": len(p.pos) - p.nf,
+            "solver_array_bytes": array_bytes(p, run.stepper.nl),
+            "build_wall_time_s": built - start,
+            "steps_wall_time_s": stepped - built,
+            "n_steps": steps,
+        }
 
     one(200 if base.physics["dimension"] == 2 else MIN_3D_PARTICLES)
     rss0 = _rss_now_bytes()
@@ -347,10 +389,16 @@ def memory_probe(scene, settings, n_particles, steps=3):
     tracemalloc.stop()
     peak = max(0, _peak_rss_bytes() - rss0)
     nf = out["n_particles"]
-    out.update(target_n_particles=n_particles, rss_peak_growth_bytes=peak, rss_bytes_per_particle=peak / nf,
-               rss_peak_of="the big run (VmHWM reset before it)" if peak_reset else "the whole process (ru_maxrss)",
-               tracemalloc_peak_bytes=traced_peak, tracemalloc_bytes_per_particle=traced_peak / nf,
-               solver_array_bytes_per_particle=out["solver_array_bytes"] / nf, baseline_rss_bytes=rss0)
+    out.update(
+        target_n_particles=n_particles,
+        rss_peak_growth_bytes=peak,
+        rss_bytes_per_particle=peak / nf,
+        rss_peak_of="the big run (VmHWM reset before it)" if peak_reset else "the whole process (ru_maxrss)",
+        tracemalloc_peak_bytes=traced_peak,
+        tracemalloc_bytes_per_particle=traced_peak / nf,
+        solver_array_bytes_per_particle=out["solver_array_bytes"] / nf,
+        baseline_rss_bytes=rss0,
+    )
     return out
 
 
@@ -360,13 +408,19 @@ def _probe_in_child(function, kwargs, timeout_s, cwd):
     from hybridgran.bench.probe import RESULT_PREFIX
 
     try:
-        proc = subprocess.run([sys.executable, "-m", "hybridgran.bench.probe", function, json.dumps(kwargs)],
-                              capture_output=True, text=True, timeout=timeout_s, env=child_env(), cwd=cwd)
+        proc = subprocess.run(
+            [sys.executable, "-m", "hybridgran.bench.probe", function, json.dumps(kwargs)],
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            env=child_env(),
+            cwd=cwd,
+        )
     except subprocess.TimeoutExpired:
         return None, f"timeout after {timeout_s:g} s"
     for line in proc.stdout.splitlines():
         if line.startswith(RESULT_PREFIX):
-            return json.loads(line[len(RESULT_PREFIX):]), ""
+            return json.loads(line[len(RESULT_PREFIX) :]), ""
     tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
     return None, f"exit {proc.returncode}: {tail[0][:300]}"
 
@@ -376,10 +430,17 @@ def sph_memory(scene, settings, counts, work_dir, timeout_s=900):
     failure) with the target 2 kB/particle."""
     rows = []
     for n in counts:
-        result, why = _probe_in_child("memory_probe", {"scene": scene, "settings": settings, "n_particles": int(n)},
-                                      timeout_s, work_dir)
-        row = {"solver": "sph", "target_n_particles": int(n), "n_particles": None, "rss_bytes_per_particle": None,
-               "tracemalloc_bytes_per_particle": None, "reason": why}
+        result, why = _probe_in_child(
+            "memory_probe", {"scene": scene, "settings": settings, "n_particles": int(n)}, timeout_s, work_dir
+        )
+        row = {
+            "solver": "sph",
+            "target_n_particles": int(n),
+            "n_particles": None,
+            "rss_bytes_per_particle": None,
+            "tracemalloc_bytes_per_particle": None,
+            "reason": why,
+        }
         if result:
             row.update(result)
             row["reason"] = ""
@@ -397,11 +458,11 @@ def write_dump_series(folder, n_frames, n_atoms, seed=7):
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     d = 2e-4
-    side = (n_atoms * d ** 3 / 0.6) ** (1 / 3)
+    side = (n_atoms * d**3 / 0.6) ** (1 / 3)
     box = np.array([[0.0, side], [0.0, side], [0.0, side]])
     pos = rng.random((n_atoms, 3)) * side
     radius = np.full(n_atoms, 0.5 * d)
-    mass = 2500.0 * math.pi / 6 * d ** 3 * np.ones(n_atoms)
+    mass = 2500.0 * math.pi / 6 * d**3 * np.ones(n_atoms)
     ids = np.arange(1, n_atoms + 1)
     order = np.argsort(pos[:, 0] + 1e-3 * pos[:, 1])
     i1 = order[:-1]
@@ -413,14 +474,18 @@ def write_dump_series(folder, n_frames, n_atoms, seed=7):
             step = 1000 * f
             vel = 1e-3 * rng.standard_normal((n_atoms, 3))
             frame_pos = np.mod(pos + vel * 1e-3 * f, side)
-            fa.write(f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{n_atoms}\n{header_box}"
-                     "ITEM: ATOMS id x y z vx vy vz radius mass\n")
+            fa.write(
+                f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{n_atoms}\n{header_box}"
+                "ITEM: ATOMS id x y z vx vy vz radius mass\n"
+            )
             np.savetxt(fa, np.column_stack([ids, frame_pos, vel, radius, mass]), fmt="%.9g")
             dx = frame_pos[i1] - frame_pos[i2]
             dx -= side * np.round(dx / side)
             force = 1e-4 * dx / np.maximum(np.linalg.norm(dx, axis=1, keepdims=True), 1e-12)
-            fc.write(f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ENTRIES\n{len(i1)}\n{header_box}"
-                     "ITEM: ENTRIES id1 id2 fx fy fz dx dy dz\n")
+            fc.write(
+                f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ENTRIES\n{len(i1)}\n{header_box}"
+                "ITEM: ENTRIES id1 id2 fx fy fz dx dy dz\n"
+            )
             np.savetxt(fc, np.column_stack([ids[i1], ids[i2], force, dx]), fmt="%.9g")
     return atoms_path, contacts_path, box
 
@@ -442,8 +507,12 @@ def postprocess_probe(atoms, contacts, box, out_dir):
     wall = time.perf_counter() - start
     _, traced_peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    return {"n_frames": summary["n_frames"], "tracemalloc_peak_bytes": traced_peak,
-            "rss_peak_growth_bytes": max(0, _peak_rss_bytes() - rss0), "wall_time_s": wall}
+    return {
+        "n_frames": summary["n_frames"],
+        "tracemalloc_peak_bytes": traced_peak,
+        "rss_peak_growth_bytes": max(0, _peak_rss_bytes() - rss0),
+        "wall_time_s": wall,
+    }
 
 
 def postprocess_memory(work_dir, frame_counts, n_atoms, timeout_s=900):
@@ -453,11 +522,21 @@ def postprocess_memory(work_dir, frame_counts, n_atoms, timeout_s=900):
         folder = Path(work_dir) / f"dumps_{n_frames}"
         atoms, contacts, box = write_dump_series(folder, n_frames, n_atoms)
         size = atoms.stat().st_size + contacts.stat().st_size
-        result, why = _probe_in_child("postprocess_probe", {"atoms": str(atoms), "contacts": str(contacts),
-                                                            "box": box.tolist(), "out_dir": str(folder / "post")},
-                                      timeout_s, work_dir)
-        row = {"n_frames": n_frames, "n_atoms": n_atoms, "dump_bytes": size, "tracemalloc_peak_bytes": None,
-               "rss_peak_growth_bytes": None, "wall_time_s": None, "reason": why}
+        result, why = _probe_in_child(
+            "postprocess_probe",
+            {"atoms": str(atoms), "contacts": str(contacts), "box": box.tolist(), "out_dir": str(folder / "post")},
+            timeout_s,
+            work_dir,
+        )
+        row = {
+            "n_frames": n_frames,
+            "n_atoms": n_atoms,
+            "dump_bytes": size,
+            "tracemalloc_peak_bytes": None,
+            "rss_peak_growth_bytes": None,
+            "wall_time_s": None,
+            "reason": why,
+        }
         if result:
             row.update(result)
             row["reason"] = ""
@@ -467,9 +546,13 @@ def postprocess_memory(work_dir, frame_counts, n_atoms, timeout_s=900):
     peaks = [r["tracemalloc_peak_bytes"] for r in rows if r["tracemalloc_peak_bytes"]]
     ratio = peaks[-1] / peaks[0] if len(peaks) == len(rows) and len(peaks) > 1 else None
     frames_ratio = frame_counts[-1] / frame_counts[0] if len(frame_counts) > 1 else None
-    return {"rows": rows, "peak_ratio_many_over_few": ratio, "frame_ratio": frames_ratio,
-            "independent_of_frames": (ratio is not None and ratio < 1.25),
-            "criterion": "peak(many frames) / peak(few frames) < 1.25 (tracemalloc peak of the post-processor)"}
+    return {
+        "rows": rows,
+        "peak_ratio_many_over_few": ratio,
+        "frame_ratio": frames_ratio,
+        "independent_of_frames": (ratio is not None and ratio < 1.25),
+        "criterion": "peak(many frames) / peak(few frames) < 1.25 (tracemalloc peak of the post-processor)",
+    }
 
 
 # ---- DEM overhead --------------------------------------------------------------------------------
@@ -482,12 +565,14 @@ def _children_cpu_s():
 
 # ``python -m hybridgran.cli ARGS`` that also prints its own CPU time (user + system, without its
 # children: the engine) when it exits
-_SELF_CPU = ("import atexit, resource, runpy, sys\n"
-             "def report():\n"
-             "    u = resource.getrusage(resource.RUSAGE_SELF)\n"
-             "    print(f'BENCH-SELF-CPU {u.ru_utime + u.ru_stime!r}', file=sys.stderr)\n"
-             "atexit.register(report)\n"
-             "runpy.run_module('hybridgran.cli', run_name='__main__', alter_sys=True)\n")
+_SELF_CPU = (
+    "import atexit, resource, runpy, sys\n"
+    "def report():\n"
+    "    u = resource.getrusage(resource.RUSAGE_SELF)\n"
+    "    print(f'BENCH-SELF-CPU {u.ru_utime + u.ru_stime!r}', file=sys.stderr)\n"
+    "atexit.register(report)\n"
+    "runpy.run_module('hybridgran.cli', run_name='__main__', alter_sys=True)\n"
+)
 
 
 def dem_overhead(scene, settings, work_dir, preset="quick", timeout_s=600, repeats=1):
@@ -525,40 +610,77 @@ def dem_overhead(scene, settings, work_dir, preset="quick", timeout_s=600, repea
     bare_cpu, python_cpu = med["bare_cpu"], med.get("python_cpu")
     overhead = (ours_wall - bare_wall) / bare_wall
     in_run = med.get("in_run")
-    return {"status": "ok", "engine": "lammps", "scene": scene, "preset": preset, "settings": settings,
-            "repeats": repeats, "n_particles": summary.get("n_particles"), "grain_diameter_m": summary.get("grain_diameter_m"),
-            "n_steps": summary.get("n_steps"), "bare_n_steps": runs[-1]["bare_steps"],
-            "n_frames": summary.get("n_frames"), "outputs": {"vtu": sc.output["vtu"], "figures": sc.output["figures"]},
-            "ours_wall_time_s": ours_wall, "bare_lmp_wall_time_s": bare_wall, "overhead_rel": overhead,
-            "overhead_s": ours_wall - bare_wall,
-            "ours_wall_times_s": [run["ours_wall"] for run in runs], "bare_lmp_wall_times_s": [run["bare_wall"] for run in runs],
-            "crosscheck_engine_wall_time_s": engine_wall, "in_run_overhead_s": in_run,
-            "in_run_overhead_rel": in_run / engine_wall if in_run is not None and engine_wall else None,
-            "ours_cpu_time_s": med["ours_cpu"], "bare_lmp_cpu_time_s": bare_cpu,
-            "cpu_overhead_rel": (med["ours_cpu"] - bare_cpu) / bare_cpu if bare_cpu else None,
-            "python_cpu_time_s": python_cpu,
-            "python_cpu_over_bare_lmp_cpu": python_cpu / bare_cpu if python_cpu is not None and bare_cpu else None,
-            "load_average_after": list(os.getloadavg()),
-            "target_overhead_rel": 0.05, "meets_target": overhead <= 0.05,
-            "ours": "hybridgran crosscheck in a child process (interpreter start, imports, deck variables, lmp, "
-                    "dump reading, profiles, packing grid, VTU and figures as settings say)",
-            "bare": "lmp -in lammps_inputs/collapse.in with the same -var values (the same dumps)"}
+    return {
+        "status": "ok",
+        "engine": "lammps",
+        "scene": scene,
+        "preset": preset,
+        "settings": settings,
+        "repeats": repeats,
+        "n_particles": summary.get("n_particles"),
+        "grain_diameter_m": summary.get("grain_diameter_m"),
+        "n_steps": summary.get("n_steps"),
+        "bare_n_steps": runs[-1]["bare_steps"],
+        "n_frames": summary.get("n_frames"),
+        "outputs": {"vtu": sc.output["vtu"], "figures": sc.output["figures"]},
+        "ours_wall_time_s": ours_wall,
+        "bare_lmp_wall_time_s": bare_wall,
+        "overhead_rel": overhead,
+        "overhead_s": ours_wall - bare_wall,
+        "ours_wall_times_s": [run["ours_wall"] for run in runs],
+        "bare_lmp_wall_times_s": [run["bare_wall"] for run in runs],
+        "crosscheck_engine_wall_time_s": engine_wall,
+        "in_run_overhead_s": in_run,
+        "in_run_overhead_rel": in_run / engine_wall if in_run is not None and engine_wall else None,
+        "ours_cpu_time_s": med["ours_cpu"],
+        "bare_lmp_cpu_time_s": bare_cpu,
+        "cpu_overhead_rel": (med["ours_cpu"] - bare_cpu) / bare_cpu if bare_cpu else None,
+        "python_cpu_time_s": python_cpu,
+        "python_cpu_over_bare_lmp_cpu": python_cpu / bare_cpu if python_cpu is not None and bare_cpu else None,
+        "load_average_after": list(os.getloadavg()),
+        "target_overhead_rel": 0.05,
+        "meets_target": overhead <= 0.05,
+        "ours": "hybridgran crosscheck in a child process (interpreter start, imports, deck variables, lmp, "
+        "dump reading, profiles, packing grid, VTU and figures as settings say)",
+        "bare": "lmp -in lammps_inputs/collapse.in with the same -var values (the same dumps)",
+    }
 
 
 def _crosscheck_run(scene, settings, preset, out_dir, timeout_s):
-    argv = [sys.executable, "-c", _SELF_CPU, "crosscheck", "--engine", "lammps", "--scene", scene, "--preset", preset,
-            *settings_args(settings), "--out", str(out_dir)]
+    argv = [
+        sys.executable,
+        "-c",
+        _SELF_CPU,
+        "crosscheck",
+        "--engine",
+        "lammps",
+        "--scene",
+        scene,
+        "--preset",
+        preset,
+        *settings_args(settings),
+        "--out",
+        str(out_dir),
+    ]
     cpu0 = _children_cpu_s()
     rc, wall, text = run_child(argv, out_dir, timeout_s)
     cpu = _children_cpu_s() - cpu0
     if rc != 0:
         return {"status": "failed", "reason": f"crosscheck exit {rc}: {text.strip().splitlines()[-1:]}"}
-    python_cpu = next((float(line.split()[1]) for line in text.splitlines() if line.startswith("BENCH-SELF-CPU ")), None)
+    python_cpu = next(
+        (float(line.split()[1]) for line in text.splitlines() if line.startswith("BENCH-SELF-CPU ")), None
+    )
     with open(out_dir / "summary.json") as fh:
         summary = json.load(fh)
     engine_wall = summary.get("wall_time_s")
-    return {"ours_wall": wall, "ours_cpu": cpu, "python_cpu": python_cpu, "engine_wall": engine_wall,
-            "in_run": (wall - engine_wall) if engine_wall else None, "summary": summary}
+    return {
+        "ours_wall": wall,
+        "ours_cpu": cpu,
+        "python_cpu": python_cpu,
+        "engine_wall": engine_wall,
+        "in_run": (wall - engine_wall) if engine_wall else None,
+        "summary": summary,
+    }
 
 
 def _bare_lmp_run(scene, settings, preset, out_dir, timeout_s):
@@ -572,13 +694,18 @@ def _bare_lmp_run(scene, settings, preset, out_dir, timeout_s):
     out_dir.mkdir(parents=True, exist_ok=True)
     cpu0 = _children_cpu_s()
     start = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=out_dir, env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True,
-                          text=True, timeout=timeout_s)
+    proc = subprocess.run(
+        cmd, cwd=out_dir, env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True, text=True, timeout=timeout_s
+    )
     wall = time.perf_counter() - start
     if proc.returncode != 0:
         return {"status": "failed", "reason": f"bare lmp exit {proc.returncode}"}
-    return {"bare_wall": wall, "bare_cpu": _children_cpu_s() - cpu0, "bare_steps": _status_steps(out_dir / "collapse.txt"),
-            "scene": sc}
+    return {
+        "bare_wall": wall,
+        "bare_cpu": _children_cpu_s() - cpu0,
+        "bare_steps": _status_steps(out_dir / "collapse.txt"),
+        "scene": sc,
+    }
 
 
 def _status_steps(path):

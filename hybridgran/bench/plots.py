@@ -1,5 +1,6 @@
 """Figures of a bench run: Pareto (error vs wall time per solver, defaults marked), self-convergence
 with the observed order, throughput against the bound and the peer, and the stability map."""
+
 from pathlib import Path
 
 import numpy as np
@@ -7,8 +8,12 @@ import numpy as np
 from hybridgran.bench.runs import ERROR_KEYS, REPEAT_STUDY
 from hybridgran.io.figures import pyplot, save_png
 
-LABELS = {"err_runout_rel": "runout (rel.)", "err_height_rel": "final height (rel.)",
-          "err_angle_deg": "angle of repose (deg)", "err_profile_l2": "profile L2 / H0"}
+LABELS = {
+    "err_runout_rel": "runout (rel.)",
+    "err_height_rel": "final height (rel.)",
+    "err_angle_deg": "angle of repose (deg)",
+    "err_profile_l2": "profile L2 / H0",
+}
 CLASS_STYLE = {"stable": ("o", "tab:green"), "unstable-diagnosed": ("s", "tab:orange"), "crashed": ("X", "tab:red")}
 
 
@@ -24,8 +29,13 @@ def _spread_line(ax, spread, key):
     """The reference's round-off spread as a shaded floor: errors below it are not resolved."""
     value = (spread or {}).get(key)
     if _positive(value):
-        ax.axhspan(ax.get_ylim()[0] if ax.get_yscale() == "log" else 0.0, value, color="0.85", zorder=0,
-                   label="spread of the reference (perturbed starts)")
+        ax.axhspan(
+            ax.get_ylim()[0] if ax.get_yscale() == "log" else 0.0,
+            value,
+            color="0.85",
+            zorder=0,
+            label="spread of the reference (perturbed starts)",
+        )
 
 
 def pareto(rows, solver, path, keys=ERROR_KEYS, spread=None):
@@ -45,8 +55,13 @@ def pareto(rows, solver, path, keys=ERROR_KEYS, spread=None):
             sel = [(t, e) for t, e, r in pts if r["dt_factor"] == dt]
             ax.plot(*zip(*sel), "o", label=f"dt factor {dt:g}")
         for t, e, r in pts:
-            ax.annotate(f"{r['resolution'] * 1e3:.3g}" if r["resolution"] < 1 else f"{r['resolution']:g}", (t, e),
-                        fontsize=7, xytext=(3, 3), textcoords="offset points")
+            ax.annotate(
+                f"{r['resolution'] * 1e3:.3g}" if r["resolution"] < 1 else f"{r['resolution']:g}",
+                (t, e),
+                fontsize=7,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
         default = [(t, e) for t, e, r in pts if r["is_default"]]
         if default:
             ax.plot(*zip(*default), "*", ms=16, mfc="none", mec="k", label="default")
@@ -64,8 +79,11 @@ def pareto(rows, solver, path, keys=ERROR_KEYS, spread=None):
         ax.set_ylabel(f"error: {LABELS[key]}")
         ax.grid(True, which="both", alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"{solver}: error vs wall time (labels: resolution{' mm' if solver != 'shearcell' else ''}; "
-                 f"reference {', '.join(ref) or 'n/a'})", fontsize=9)
+    fig.suptitle(
+        f"{solver}: error vs wall time (labels: resolution{' mm' if solver != 'shearcell' else ''}; "
+        f"reference {', '.join(ref) or 'n/a'})",
+        fontsize=9,
+    )
     fig.tight_layout()
     return _save(fig, path)
 
@@ -81,7 +99,7 @@ def convergence(rows, orders, solver, path, spread=None):
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.8), squeeze=False)
     for ax, key in zip(axes[0], keys):
         for dt in sorted({r["dt_factor"] for r in rows}):
-            sel = sorted(((r["resolution"], r[key]) for r in rows if r["dt_factor"] == dt and _positive(r.get(key))))
+            sel = sorted((r["resolution"], r[key]) for r in rows if r["dt_factor"] == dt and _positive(r.get(key)))
             if not sel:
                 continue
             p = orders.get(f"dt_factor={dt:g}", {}).get(key, {}).get("order")
@@ -110,8 +128,13 @@ def throughput(tp, path):
             bars.append((f"bound {tag}", r["bound_pair_interactions_per_s"], "tab:gray"))
     peer = tp.get("peer") or {}
     if peer.get("status") == "ok":
-        bars.append((f"PySPH {peer.get('version')} {peer['n_particles']} p, 1 thr", peer["pair_interactions_per_s"],
-                     "tab:purple"))
+        bars.append(
+            (
+                f"PySPH {peer.get('version')} {peer['n_particles']} p, 1 thr",
+                peer["pair_interactions_per_s"],
+                "tab:purple",
+            )
+        )
     if not bars:
         return None
     fig, ax = plt.subplots(figsize=(7.5, 0.35 * len(bars) + 1.5))
@@ -133,11 +156,14 @@ def stability_map(rows, default_dt, path):
     plt = pyplot()
     if not rows:
         return None
-    axes_spec = {"dt x spacing": ("spacing_m", "spacing (mm)", 1e3), "dt x aspect ratio": ("aspect_ratio", "a = H0/L0", 1),
-                 "dt x initial packing": ("initial_packing", "initial packing", 1),
-                 "dt x law stiffness": ("law_stiffness", "law stiffness factor (A1..A3)", 1),
-                 "dt x long run": ("long_run", "long run (10 t_c)", 1),
-                 "dt x disordered start": ("disorder", "initial disorder (spacings)", 1)}
+    axes_spec = {
+        "dt x spacing": ("spacing_m", "spacing (mm)", 1e3),
+        "dt x aspect ratio": ("aspect_ratio", "a = H0/L0", 1),
+        "dt x initial packing": ("initial_packing", "initial packing", 1),
+        "dt x law stiffness": ("law_stiffness", "law stiffness factor (A1..A3)", 1),
+        "dt x long run": ("long_run", "long run (10 t_c)", 1),
+        "dt x disordered start": ("disorder", "initial disorder (spacings)", 1),
+    }
     present = [a for a in axes_spec if any(r["axis"] == a for r in rows)]
     fig, axes = plt.subplots(1, len(present), figsize=(3.6 * len(present), 3.4), squeeze=False)
     for ax, name in zip(axes[0], present):
@@ -171,14 +197,27 @@ def write_figures(out_dir, data, stability_rows):
     for solver in ("sph", "dem", "shearcell"):
         keys = ERROR_KEYS if solver != "shearcell" else ("err_tau_over_p_rel", "err_A1_rel", "err_A3_rel", "err_A4_rel")
         if solver == "shearcell":
-            LABELS.update({"err_tau_over_p_rel": "tau/P (rel.)", "err_A1_rel": "A1 (rel.)", "err_A3_rel": "A3 (rel.)",
-                           "err_A4_rel": "A4 (rel.)"})
+            LABELS.update(
+                {
+                    "err_tau_over_p_rel": "tau/P (rel.)",
+                    "err_A1_rel": "A1 (rel.)",
+                    "err_A3_rel": "A3 (rel.)",
+                    "err_A4_rel": "A4 (rel.)",
+                }
+            )
         spread = (data.get("sph_convergence") or {}).get("reference_spread") if solver == "sph" else None
         made.append(pareto(rows, solver, out_dir / f"pareto_{solver}.png", keys, spread))
     for section, solver in (("sph_convergence", "sph"), ("dem_convergence", "dem")):
         record = data.get(section) or {}
-        made.append(convergence(rows, record.get("observed_order", {}), solver, out_dir / f"convergence_{solver}.png",
-                                record.get("reference_spread")))
+        made.append(
+            convergence(
+                rows,
+                record.get("observed_order", {}),
+                solver,
+                out_dir / f"convergence_{solver}.png",
+                record.get("reference_spread"),
+            )
+        )
     made.append(throughput(data.get("throughput") or {}, out_dir / "throughput.png"))
     st = data.get("stability") or {}
     made.append(stability_map(stability_rows, st.get("default_dt_factor", 0.3), out_dir / "stability_map.png"))

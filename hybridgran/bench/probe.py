@@ -2,6 +2,7 @@
 (``memory_probe``, ``postprocess_probe``) in a process of its own, with the keyword arguments JSON,
 and print its result as one line ``BENCH-RESULT <json>`` (a fresh process: its peak memory is the
 measurement's alone)."""
+
 import json
 import sys
 

@@ -17,6 +17,7 @@ measures of :mod:`hybridgran.column.deposit`):
 
 A number that cannot be computed is ``None`` and its reason is given in ``reasons`` (never NaN).
 """
+
 import math
 import os
 import subprocess
@@ -30,12 +31,12 @@ import numpy as np
 from hybridgran.io.files import read_csv, read_json, write_json
 
 ERROR_KEYS = ("err_runout_rel", "err_height_rel", "err_angle_deg", "err_profile_l2")
-REPEAT_STUDY = "reference repeat"   # bench rows of the finest run repeated from perturbed starts
+REPEAT_STUDY = "reference repeat"  # bench rows of the finest run repeated from perturbed starts
 # Repeats start from the lattice displaced by up to +-REPEAT_DISORDER/2 spacings (a perturbation far
 # below any physical scale): how far they land from the unperturbed run is the spread that round-off
 # alone gives the deposit; errors below it are not resolved.
 REPEAT_DISORDER = 1e-3
-CASE_RECORD = "bench_case.json"     # how a finished case was run: what ``--resume`` compares
+CASE_RECORD = "bench_case.json"  # how a finished case was run: what ``--resume`` compares
 
 
 @dataclass
@@ -44,15 +45,16 @@ class RunResult:
 
     status: 'ok', 'unstable-diagnosed' (the solver stopped with InstabilityError), 'failed' (any other
     exit or missing output), 'timeout'. message: the last line of stderr when not ok."""
+
     label: str
     out_dir: Path
     status: str
-    wall_time_s: float                # of the child process, launch and JIT loading included
+    wall_time_s: float  # of the child process, launch and JIT loading included
     summary: dict = field(default_factory=dict)
-    profile: tuple | None = None      # (x_m (M,), height_m (M,)) at the last output time
+    profile: tuple | None = None  # (x_m (M,), height_m (M,)) at the last output time
     message: str = ""
     returncode: int | None = None
-    resumed: bool = False             # read back from an earlier bench's finished case (--resume)
+    resumed: bool = False  # read back from an earlier bench's finished case (--resume)
 
     @property
     def ok(self):
@@ -84,8 +86,9 @@ def run_child(argv, out_dir, timeout_s, threads=None, log_name="bench_case.log")
     log = out_dir / log_name
     start = time.perf_counter()
     with open(log, "w") as fh:
-        proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, env=child_env(threads),
-                                start_new_session=True, text=True)
+        proc = subprocess.Popen(
+            argv, stdout=fh, stderr=subprocess.STDOUT, env=child_env(threads), start_new_session=True, text=True
+        )
         rc = _wait_or_kill(proc, timeout_s)
     wall = time.perf_counter() - start
     return rc, wall, log.read_text(errors="replace")
@@ -145,8 +148,9 @@ def toml_literal(value):
     return str(value)
 
 
-def run_collapse_case(label, scene, settings, out_dir, *, engine="sph", law=None, timeout_s=600, threads=None,
-                      extra_args=(), resume=False):
+def run_collapse_case(
+    label, scene, settings, out_dir, *, engine="sph", law=None, timeout_s=600, threads=None, extra_args=(), resume=False
+):
     """Run one collapse (``hybridgran collapse`` for engine 'sph', ``hybridgran crosscheck --engine E``
     otherwise) with ``--set`` settings into ``out_dir``; return a :class:`RunResult`.
 
@@ -161,10 +165,20 @@ def run_collapse_case(label, scene, settings, out_dir, *, engine="sph", law=None
             argv += ["--law", str(law)]
     else:
         # preset 'full' keeps the scene's size (the quick preset halves it); the settings set the grains
-        argv = hybridgran_command("crosscheck", "--engine", engine, "--scene", scene, "--preset", "full",
-                                  *settings_args(settings), "--out", out_dir)
+        argv = hybridgran_command(
+            "crosscheck",
+            "--engine",
+            engine,
+            "--scene",
+            scene,
+            "--preset",
+            "full",
+            *settings_args(settings),
+            "--out",
+            out_dir,
+        )
     argv += list(extra_args)
-    command = [str(a) for a in argv[1:]] + [f"threads={threads}"]   # not the interpreter's path
+    command = [str(a) for a in argv[1:]] + [f"threads={threads}"]  # not the interpreter's path
     done = finished_case(out_dir, command) if resume else None
     if done is not None:
         log = out_dir / "bench_case.log"
@@ -275,8 +289,10 @@ def perturbed(settings, seed):
 def largest_errors(errors):
     """Per measure, the largest of a list of error dicts (deposit_errors' first item); None for a
     measure that any of them lacks (a run failed) or for an empty list: the round-off spread."""
-    return {k: max(e[k] for e in errors) if errors and all(e.get(k) is not None for e in errors) else None
-            for k in ERROR_KEYS}
+    return {
+        k: max(e[k] for e in errors) if errors and all(e.get(k) is not None for e in errors) else None
+        for k in ERROR_KEYS
+    }
 
 
 def deposit_errors(run, ref, h0=None, suffix=""):
@@ -295,8 +311,11 @@ def deposit_errors(run, ref, h0=None, suffix=""):
         for key in ERROR_KEYS:
             put(key, None, why)
         return errors, reasons
-    for key, name, rel in (("err_runout_rel", "runout_m", True), ("err_height_rel", "final_height_m", True),
-                           ("err_angle_deg", "angle_of_repose_deg", False)):
+    for key, name, rel in (
+        ("err_runout_rel", "runout_m", True),
+        ("err_height_rel", "final_height_m", True),
+        ("err_angle_deg", "angle_of_repose_deg", False),
+    ):
         a, b = run.value(name), ref.value(name)
         if a is None or b is None:
             put(key, None, f"{name} missing or null in {'run' if a is None else 'reference'} summary")
@@ -318,8 +337,11 @@ def deposit_errors(run, ref, h0=None, suffix=""):
 def observed_order(resolutions, errors):
     """Least-squares slope p of log(err) against log(resolution) (err ~ C dx^p), over points with a
     positive finite error. Returns (p, n_points, reason); p is None with a reason if < 2 points."""
-    pts = [(math.log(r), math.log(e)) for r, e in zip(resolutions, errors)
-           if e is not None and r and e > 0 and math.isfinite(e)]
+    pts = [
+        (math.log(r), math.log(e))
+        for r, e in zip(resolutions, errors)
+        if e is not None and r and e > 0 and math.isfinite(e)
+    ]
     if len(pts) < 2:
         return None, len(pts), "fewer than two resolutions with a non-zero error against the reference"
     x, y = np.array(pts).T

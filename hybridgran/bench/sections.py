@@ -1,6 +1,7 @@
 """The bench's sections by name (:data:`SECTIONS`): the convergence studies
 (:mod:`hybridgran.bench.convergence`), throughput (with the PySPH peer), memory, the DEM overhead,
 the stability sweep and the skips."""
+
 from dataclasses import asdict, replace
 
 from hybridgran.bench.context import skipped
@@ -15,8 +16,9 @@ def throughput(ctx):
     out = {"sizes": []}
     for dx in s.throughput_spacings:
         ctx.say(f"SPH throughput at spacing {dx * 1e3:g} mm")
-        out["sizes"].append(sph_throughput(s.scene, {**s.throughput_settings, "sph.spacing_m": dx},
-                                           n_steps=s.throughput_steps))
+        out["sizes"].append(
+            sph_throughput(s.scene, {**s.throughput_settings, "sph.spacing_m": dx}, n_steps=s.throughput_steps)
+        )
     first = out["sizes"][0]
     out["best"] = first.get("best")
     if ctx.peer:
@@ -47,8 +49,9 @@ def memory(ctx):
         counts_3d = [n for n in s.memory_counts if n >= MIN_3D_PARTICLES]
         out["sph_3d"] = sph_memory(s.scene, QUIET, counts_3d, ctx.work, timeout_s=s.case_timeout_s)
     ctx.say("post-processor memory")
-    out["postprocess"] = postprocess_memory(ctx.work / "postprocess_memory", s.postprocess_frames,
-                                            s.postprocess_atoms, timeout_s=s.case_timeout_s)
+    out["postprocess"] = postprocess_memory(
+        ctx.work / "postprocess_memory", s.postprocess_frames, s.postprocess_atoms, timeout_s=s.case_timeout_s
+    )
     return out
 
 
@@ -62,12 +65,16 @@ def dem_overhead(ctx):
     if s.name == "full":
         # what `hybridgran run` cross-checks: the quick preset (the half-size paper bed, 1.5 mm grains,
         # ~1,700 grains) with the default outputs (VTU series and figures)
-        return {**measure(s.scene, {}, ctx.work / "dem_overhead", preset="quick", timeout_s=s.case_timeout_s,
-                          repeats=3), "representative": True}
+        return {
+            **measure(s.scene, {}, ctx.work / "dem_overhead", preset="quick", timeout_s=s.case_timeout_s, repeats=3),
+            "representative": True,
+        }
     # smaller suites: the tiny DEM bed (a few hundred grains, outputs off), where the fixed start-up dominates
     settings = {**s.dem_settings, "dem.grain_diameter_m": s.dem_default[0], "dem.dt_factor": s.dem_default[1]}
-    return {**measure(s.scene, settings, ctx.work / "dem_overhead", preset="full", timeout_s=s.case_timeout_s),
-            "representative": False}
+    return {
+        **measure(s.scene, settings, ctx.work / "dem_overhead", preset="full", timeout_s=s.case_timeout_s),
+        "representative": False,
+    }
 
 
 # ---- stability and skips ----------------------------------------------------------------------------------
@@ -82,8 +89,7 @@ def stability(ctx):
         grid = replace(grid, default_spacing=grid.spacings[0])
     cases = build_cases(grid, s.stability_settings, base.width_m, base.height_m)
     ctx.say(f"stability sweep: {len(cases)} cases")
-    rows, scheduler = map_cases(cases, s.scene, ctx.work / "stability", workers=ctx.workers,
-                                scheduler=ctx.scheduler)
+    rows, scheduler = map_cases(cases, s.scene, ctx.work / "stability", workers=ctx.workers, scheduler=ctx.scheduler)
     ctx.stability_rows = rows
     out = summarise(rows, s.default_dt_factor)
     out["scheduler"] = scheduler

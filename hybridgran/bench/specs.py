@@ -1,5 +1,6 @@
 """What each ``hybridgran bench`` suite runs (:data:`SUITES`) and the settings its sections share;
 the sizes are chosen for a quiet 2-core machine."""
+
 from dataclasses import dataclass, field
 
 from hybridgran.bench.stability import StabilityGrid
@@ -14,25 +15,39 @@ TOLERANCE = {"err_runout_rel": 0.02, "err_height_rel": 0.02, "err_angle_deg": 1.
 # spacings are wider than three particle layers across the 5 mm channel allow in quasi-3-D. The
 # throughput rows run the scene as it is (the built-in scenes are quasi-3-D).
 PLANE = {"physics.dimension": 2}
-MINI_BED = {**PLANE, "column.width_m": 0.02, "column.height_m": 0.015, "domain.length_m": 0.08,
-            "physics.settle_time_s": 0.03, "sph.t_end_s": 0.2, "sph.output_interval_s": 0.02}
+MINI_BED = {
+    **PLANE,
+    "column.width_m": 0.02,
+    "column.height_m": 0.015,
+    "domain.length_m": 0.08,
+    "physics.settle_time_s": 0.03,
+    "sph.t_end_s": 0.2,
+    "sph.output_interval_s": 0.02,
+}
 QUIET = {"output.vtu": False, "output.figures": False, "sph.checkpoint_every": 0}
-TINY_DEM = {"column.width_m": 0.012, "column.height_m": 0.012, "domain.length_m": 0.05, "dem.t_end_s": 0.3,
-            "output.vtu": False, "output.figures": False}
+TINY_DEM = {
+    "column.width_m": 0.012,
+    "column.height_m": 0.012,
+    "domain.length_m": 0.05,
+    "dem.t_end_s": 0.3,
+    "output.vtu": False,
+    "output.figures": False,
+}
 
 
 @dataclass(frozen=True)
 class Suite:
     """Everything a suite runs. Spacings in m (coarse to fine), grain diameters in m."""
+
     name: str
     description: str
     scene: str = "one-sided"
-    sph_settings: dict = field(default_factory=dict)     # on top of the scene for every SPH case
+    sph_settings: dict = field(default_factory=dict)  # on top of the scene for every SPH case
     spacings: tuple = ()
     dt_factors: tuple = (DEFAULT_DT_FACTOR, DEFAULT_DT_FACTOR / 2)
     default_spacing: float = 1.23e-3
     default_dt_factor: float = DEFAULT_DT_FACTOR
-    reference_repeats: int = 2                            # the finest SPH run again from perturbed starts
+    reference_repeats: int = 2  # the finest SPH run again from perturbed starts
     throughput_settings: dict = field(default_factory=dict)
     throughput_steps: int = 100
     throughput_spacings: tuple = (1.23e-3,)
@@ -42,58 +57,104 @@ class Suite:
     stability: StabilityGrid = None
     stability_settings: dict = field(default_factory=dict)
     skips: bool = True
-    skip_repeats: int = 2                                 # alternating timed runs with / without each skip
-    skip_spread_repeats: int = 4                          # the skips' baseline again from perturbed starts
+    skip_repeats: int = 2  # alternating timed runs with / without each skip
+    skip_spread_repeats: int = 4  # the skips' baseline again from perturbed starts
     dem_settings: dict = field(default_factory=dict)
-    dem_grid: tuple = ()                                  # (grain diameter, dt factor), coarse to fine
+    dem_grid: tuple = ()  # (grain diameter, dt factor), coarse to fine
     dem_default: tuple = (SCHEMA["dem.grain_diameter_m"].default, SCHEMA["dem.dt_factor"].default)  # the scenes'
     dem_overhead: bool = True
-    shear_grid: tuple = ()                                # ({ShearPreset overrides}, ...) ; reference first
+    shear_grid: tuple = ()  # ({ShearPreset overrides}, ...) ; reference first
     peer: bool = False
     case_timeout_s: float = 300.0
 
 
 SUITES = {
     "smoke": Suite(
-        "smoke", "every section at its smallest (development check)",
+        "smoke",
+        "every section at its smallest (development check)",
         sph_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.04, "physics.settle_time_s": 0.01},
-        spacings=(3.0e-3, 2.5e-3, 2.0e-3, 1.5e-3), default_spacing=2.0e-3,
+        spacings=(3.0e-3, 2.5e-3, 2.0e-3, 1.5e-3),
+        default_spacing=2.0e-3,
         throughput_settings={**QUIET, **PLANE, "sph.spacing_m": 4e-3, "physics.settle_time_s": 0.005},
         throughput_steps=20,
-        throughput_spacings=(4e-3,), memory_counts=(2000,), postprocess_frames=(3, 12), postprocess_atoms=100,
-        stability=StabilityGrid(dt_factors=(DEFAULT_DT_FACTOR, 3.0), spacings=(2.5e-3,), aspect_ratios=(2.0,), timeout_s=120),
+        throughput_spacings=(4e-3,),
+        memory_counts=(2000,),
+        postprocess_frames=(3, 12),
+        postprocess_atoms=100,
+        stability=StabilityGrid(
+            dt_factors=(DEFAULT_DT_FACTOR, 3.0), spacings=(2.5e-3,), aspect_ratios=(2.0,), timeout_s=120
+        ),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.03, "physics.settle_time_s": 0.01},
-        dem_settings={**TINY_DEM, "dem.t_end_s": 0.1}, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.2)),
-        reference_repeats=1, skip_repeats=1, skip_spread_repeats=1, case_timeout_s=180),
+        dem_settings={**TINY_DEM, "dem.t_end_s": 0.1},
+        dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.2)),
+        reference_repeats=1,
+        skip_repeats=1,
+        skip_spread_repeats=1,
+        case_timeout_s=180,
+    ),
     "quick": Suite(
-        "quick", "miniature paper bed (20 x 15 mm): 4 resolutions x 2 safety factors, throughput on the paper "
-                 "scene, a small stability sweep, skips, post-processor memory, tiny DEM study and overhead",
+        "quick",
+        "miniature paper bed (20 x 15 mm): 4 resolutions x 2 safety factors, throughput on the paper "
+        "scene, a small stability sweep, skips, post-processor memory, tiny DEM study and overhead",
         sph_settings={**MINI_BED, **QUIET},
-        spacings=(2.5e-3, 1.9e-3, 1.4e-3, 1.0e-3), default_spacing=1.4e-3,
-        throughput_settings={**QUIET, "physics.settle_time_s": 0.01}, throughput_steps=100,
-        throughput_spacings=(1.23e-3,), memory_counts=(20000,), postprocess_frames=(5, 50), postprocess_atoms=300,
-        stability=StabilityGrid(dt_factors=(DEFAULT_DT_FACTOR, 3.0, 30.0), spacings=(2.5e-3,), aspect_ratios=(0.5, 3.0),
-                                packings=(0.55,), stiffness=(4.0,), timeout_s=120),
+        spacings=(2.5e-3, 1.9e-3, 1.4e-3, 1.0e-3),
+        default_spacing=1.4e-3,
+        throughput_settings={**QUIET, "physics.settle_time_s": 0.01},
+        throughput_steps=100,
+        throughput_spacings=(1.23e-3,),
+        memory_counts=(20000,),
+        postprocess_frames=(5, 50),
+        postprocess_atoms=300,
+        stability=StabilityGrid(
+            dt_factors=(DEFAULT_DT_FACTOR, 3.0, 30.0),
+            spacings=(2.5e-3,),
+            aspect_ratios=(0.5, 3.0),
+            packings=(0.55,),
+            stiffness=(4.0,),
+            timeout_s=120,
+        ),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.08, "physics.settle_time_s": 0.02},
-        dem_settings=TINY_DEM, dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.2e-3, 0.2)),
-        skip_repeats=3, skip_spread_repeats=2, case_timeout_s=300),
+        dem_settings=TINY_DEM,
+        dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.2e-3, 0.2)),
+        skip_repeats=3,
+        skip_spread_repeats=2,
+        case_timeout_s=300,
+    ),
     "full": Suite(
-        "full", "paper bed at 5 resolutions x 2 safety factors, DEM grain size and time step, shear-cell "
-                "particle count and Vs, SPH memory at 1e5 and 1e6 particles, PySPH peer, full stability sweep",
+        "full",
+        "paper bed at 5 resolutions x 2 safety factors, DEM grain size and time step, shear-cell "
+        "particle count and Vs, SPH memory at 1e5 and 1e6 particles, PySPH peer, full stability sweep",
         sph_settings={**QUIET, **PLANE, "sph.t_end_s": 1.0},
-        spacings=(2.46e-3, 1.74e-3, 1.23e-3, 0.87e-3, 0.615e-3), default_spacing=1.23e-3,
-        throughput_settings={**QUIET, "physics.settle_time_s": 0.02}, throughput_steps=500,
-        throughput_spacings=(1.23e-3, 0.615e-3), memory_counts=(100_000, 1_000_000), postprocess_frames=(20, 400),
+        spacings=(2.46e-3, 1.74e-3, 1.23e-3, 0.87e-3, 0.615e-3),
+        default_spacing=1.23e-3,
+        throughput_settings={**QUIET, "physics.settle_time_s": 0.02},
+        throughput_steps=500,
+        throughput_spacings=(1.23e-3, 0.615e-3),
+        memory_counts=(100_000, 1_000_000),
+        postprocess_frames=(20, 400),
         postprocess_atoms=2000,
-        stability=StabilityGrid(dt_factors=(0.375, 0.75, 1.5, 2.0, 3.0, 4.0), spacings=(4e-3, 2.5e-3, 1.6e-3, 1.0e-3),
-                                aspect_ratios=(0.5, 1.0, 2.0, 3.0, 4.0), packings=(0.52, 0.57, 0.62),
-                                stiffness=(0.25, 4.0, 16.0), default_spacing=1.6e-3, long_factor=10.0, disorder=0.3,
-                                timeout_s=600),
+        stability=StabilityGrid(
+            dt_factors=(0.375, 0.75, 1.5, 2.0, 3.0, 4.0),
+            spacings=(4e-3, 2.5e-3, 1.6e-3, 1.0e-3),
+            aspect_ratios=(0.5, 1.0, 2.0, 3.0, 4.0),
+            packings=(0.52, 0.57, 0.62),
+            stiffness=(0.25, 4.0, 16.0),
+            default_spacing=1.6e-3,
+            long_factor=10.0,
+            disorder=0.3,
+            timeout_s=600,
+        ),
         stability_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.3},
         dem_settings={"output.vtu": False, "output.figures": False},
         dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.5e-3, 0.1), (1.2e-3, 0.2), (1.0e-3, 0.2)),
-        shear_grid=({"velocity_mps": 0.001}, {"velocity_mps": 0.003}, {"velocity_mps": 0.01},
-                    {"velocity_mps": 0.01, "natoms": 3000}, {"velocity_mps": 0.01, "natoms": 6000}),
-        peer=True, case_timeout_s=3600),
+        shear_grid=(
+            {"velocity_mps": 0.001},
+            {"velocity_mps": 0.003},
+            {"velocity_mps": 0.01},
+            {"velocity_mps": 0.01, "natoms": 3000},
+            {"velocity_mps": 0.01, "natoms": 6000},
+        ),
+        peer=True,
+        case_timeout_s=3600,
+    ),
 }
-

@@ -20,6 +20,7 @@ the safety factor, the largest factor that is stable with every smaller tested f
 the margin is the smallest of these over the groups divided by the default factor (a lower bound,
 ``margin_censored``, when every tested factor of a group was stable).
 """
+
 import copy
 import math
 from dataclasses import dataclass, field
@@ -38,6 +39,7 @@ class StabilityGrid:
     the full dt x spacing grid. Values: spacing in m, aspect ratio H0/L0, packing fraction, a factor
     on the law's A1..A3. ``long_factor``: t_end of the long runs over the collapse time (0: none);
     ``disorder``: relative random displacement of the initial lattice (0: none)."""
+
     dt_factors: tuple
     spacings: tuple
     aspect_ratios: tuple = ()
@@ -55,6 +57,7 @@ class StabilityGrid:
 class Case:
     """One stability case: the ``--set`` settings of the scene, a law stiffness factor and what axis
     it belongs to (for the map)."""
+
     label: str
     settings: dict
     stiffness: float = 1.0
@@ -75,8 +78,16 @@ def build_cases(grid, base_settings, width_m, height_m):
     spacing0 = grid.default_spacing or grid.spacings[0]
     aspect0 = grid.default_aspect or height_m / width_m
 
-    def add(axis, dt, spacing=spacing0, aspect=aspect0, packing=grid.default_packing, stiffness=1.0,
-            long=False, disorder=0.0):
+    def add(
+        axis,
+        dt,
+        spacing=spacing0,
+        aspect=aspect0,
+        packing=grid.default_packing,
+        stiffness=1.0,
+        long=False,
+        disorder=0.0,
+    ):
         s = dict(base_settings)
         height = aspect * width_m
         s["sph.dt_factor"] = float(dt)
@@ -88,11 +99,20 @@ def build_cases(grid, base_settings, width_m, height_m):
             t_end = grid.long_factor * collapse_time_s(height)
             s["sph.t_end_s"] = float(t_end)
             s["sph.output_interval_s"] = float(t_end / 10.0)
-        label = (f"dt{dt:g}_dx{spacing * 1e3:.3g}mm_a{aspect:g}_phi{packing:g}_k{stiffness:g}"
-                 + ("_long" if long else "") + (f"_dis{disorder:g}" if disorder else ""))
-        params = {"dt_factor": float(dt), "spacing_m": float(spacing), "aspect_ratio": float(aspect),
-                  "initial_packing": float(packing), "law_stiffness": float(stiffness), "long_run": bool(long),
-                  "disorder": float(disorder)}
+        label = (
+            f"dt{dt:g}_dx{spacing * 1e3:.3g}mm_a{aspect:g}_phi{packing:g}_k{stiffness:g}"
+            + ("_long" if long else "")
+            + (f"_dis{disorder:g}" if disorder else "")
+        )
+        params = {
+            "dt_factor": float(dt),
+            "spacing_m": float(spacing),
+            "aspect_ratio": float(aspect),
+            "initial_packing": float(packing),
+            "law_stiffness": float(stiffness),
+            "long_run": bool(long),
+            "disorder": float(disorder),
+        }
         timeout = grid.timeout_s * (max(1.0, grid.long_factor / 2.0) if long else 1.0)
         if label not in cases:
             cases[label] = Case(label, s, stiffness, axis, params, timeout)
@@ -149,8 +169,16 @@ def run_case(case, scene, root, law_path=None):
 
 def classify(case, result):
     """A row of the stability table from a :class:`~hybridgran.bench.runs.RunResult`."""
-    row = {"label": case.label, "axis": case.axis, **case.params, "wall_time_s": result.wall_time_s,
-           "status": None, "reason": result.message, "n_steps": None, "n_particles": None}
+    row = {
+        "label": case.label,
+        "axis": case.axis,
+        **case.params,
+        "wall_time_s": result.wall_time_s,
+        "status": None,
+        "reason": result.message,
+        "n_steps": None,
+        "n_particles": None,
+    }
     if result.status == "unstable-diagnosed":
         row["status"] = "unstable-diagnosed"
     elif result.status == "timeout":
@@ -196,8 +224,13 @@ def map_cases(cases, scene, root, workers=2, law_path=None, scheduler=None):
             if scheduler:
                 client, cluster = Client(scheduler), None
             else:
-                cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=40)
+                cluster = LocalCluster(
+                    n_workers=max(1, workers),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=40,
+                )
                 client = Client(cluster)
             try:
                 futures = client.map(_run_packed, jobs, pure=False)
@@ -218,8 +251,10 @@ def stability_margin(rows, default_dt):
     """(margin or None, censored, largest stable factor per group, reason) — see the module docstring."""
     groups = {}
     for row in rows:
-        key = tuple((k, row[k]) for k in ("spacing_m", "aspect_ratio", "initial_packing", "law_stiffness",
-                                          "long_run", "disorder"))
+        key = tuple(
+            (k, row[k])
+            for k in ("spacing_m", "aspect_ratio", "initial_packing", "law_stiffness", "long_run", "disorder")
+        )
         groups.setdefault(key, []).append(row)
     best, censored = {}, False
     for key, group in groups.items():
@@ -240,15 +275,25 @@ def stability_margin(rows, default_dt):
 
 def _group_label(key):
     d = dict(key)
-    return (f"dx={d['spacing_m'] * 1e3:.3g}mm a={d['aspect_ratio']:g} phi={d['initial_packing']:g} "
-            f"k={d['law_stiffness']:g}" + (" long" if d["long_run"] else "") + (f" disorder={d['disorder']:g}" if d["disorder"] else ""))
+    return (
+        f"dx={d['spacing_m'] * 1e3:.3g}mm a={d['aspect_ratio']:g} phi={d['initial_packing']:g} "
+        f"k={d['law_stiffness']:g}"
+        + (" long" if d["long_run"] else "")
+        + (f" disorder={d['disorder']:g}" if d["disorder"] else "")
+    )
 
 
 def summarise(rows, default_dt):
     counts = {c: sum(1 for r in rows if r["status"] == c) for c in CLASSES}
     margin, censored, per_group, why = stability_margin(rows, default_dt)
-    return {"counts": counts, "n_cases": len(rows), "default_dt_factor": default_dt,
-            "margin": margin, "margin_censored": censored, "margin_reason": why or None,
-            "largest_stable_dt_factor": per_group,
-            "target": "0 crashed; the default dt factor inside the stable region with a stated margin",
-            "crashed_cases": [{"label": r["label"], "reason": r["reason"]} for r in rows if r["status"] == "crashed"]}
+    return {
+        "counts": counts,
+        "n_cases": len(rows),
+        "default_dt_factor": default_dt,
+        "margin": margin,
+        "margin_censored": censored,
+        "margin_reason": why or None,
+        "largest_stable_dt_factor": per_group,
+        "target": "0 crashed; the default dt factor inside the stable region with a stated margin",
+        "crashed_cases": [{"label": r["label"], "reason": r["reason"]} for r in rows if r["status"] == "crashed"],
+    }

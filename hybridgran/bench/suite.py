@@ -21,6 +21,7 @@ Numbers that cannot be computed are ``null`` with a ``reason`` beside them, neve
 start and JIT loading not), ``process_wall_time_s`` the whole child process. Timings are only
 meaningful on a quiet machine: ``metadata.machine.load_average`` records how quiet it was.
 """
+
 import datetime
 import importlib.metadata
 import json
@@ -64,15 +65,31 @@ def machine_info():
         load = list(os.getloadavg())
     except OSError:
         load = None
-    return {"cpu_count": os.cpu_count(), "cpu_model": model or platform.processor() or None,
-            "memory_total_bytes": mem, "platform": platform.platform(), "hostname": platform.node(),
-            "python": platform.python_version(), "load_average": load}
+    return {
+        "cpu_count": os.cpu_count(),
+        "cpu_model": model or platform.processor() or None,
+        "memory_total_bytes": mem,
+        "platform": platform.platform(),
+        "hostname": platform.node(),
+        "python": platform.python_version(),
+        "load_average": load,
+    }
 
 
 def versions():
     out = {"python": platform.python_version()}
-    for name in ("hybridgran", "numpy", "scipy", "numba", "matplotlib", "meshio", "lammps", "dask", "distributed",
-                 "pysph"):
+    for name in (
+        "hybridgran",
+        "numpy",
+        "scipy",
+        "numba",
+        "matplotlib",
+        "meshio",
+        "lammps",
+        "dask",
+        "distributed",
+        "pysph",
+    ):
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
@@ -84,12 +101,15 @@ def versions():
     except Exception:  # noqa: BLE001 - a version string is optional provenance
         out["liggghts"] = None
     try:
-        out["git_commit"] = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                           cwd=Path(__file__).parent, timeout=10).stdout.strip() or None
+        out["git_commit"] = (
+            subprocess.run(
+                ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent, timeout=10
+            ).stdout.strip()
+            or None
+        )
     except (OSError, subprocess.SubprocessError):
         out["git_commit"] = None
     return out
-
 
 
 def warm_up(ctx):
@@ -99,19 +119,41 @@ def warm_up(ctx):
     from hybridgran.bench.runs import run_collapse_case
 
     out = {}
-    tiny = {**MINI_BED, **QUIET, "sph.spacing_m": 4e-3, "sph.t_end_s": 0.01, "sph.output_interval_s": 0.01,
-            "physics.settle_time_s": 0.005}
+    tiny = {
+        **MINI_BED,
+        **QUIET,
+        "sph.spacing_m": 4e-3,
+        "sph.t_end_s": 0.01,
+        "sph.output_interval_s": 0.01,
+        "physics.settle_time_s": 0.005,
+    }
     for kinetic in (True, False):
         label = f"warmup_kinetic_{'on' if kinetic else 'off'}"
-        res = run_collapse_case(label, ctx.suite.scene, {**tiny, "physics.kinetic_stress": kinetic},
-                                ctx.work / label, timeout_s=ctx.suite.case_timeout_s)
+        res = run_collapse_case(
+            label,
+            ctx.suite.scene,
+            {**tiny, "physics.kinetic_stress": kinetic},
+            ctx.work / label,
+            timeout_s=ctx.suite.case_timeout_s,
+        )
         out[label] = {"wall_time_s": res.wall_time_s, "status": res.status, "reason": res.message or None}
     return out
 
 
 # ---- the run ----------------------------------------------------------------------------------------
-def run_bench(suite="quick", out_dir="bench", *, dem_reference=None, peer=None, only=None, workers=2,
-              scheduler=None, progress=True, command=None, resume=False):
+def run_bench(
+    suite="quick",
+    out_dir="bench",
+    *,
+    dem_reference=None,
+    peer=None,
+    only=None,
+    workers=2,
+    scheduler=None,
+    progress=True,
+    command=None,
+    resume=False,
+):
     """Run a suite's sections (all, or those in ``only``) and write the outputs; returns bench.json's dict.
     ``resume``: the convergence studies (SPH, DEM, shear cell) reuse the cases an earlier bench into
     the same folder finished with the same settings (:func:`hybridgran.bench.runs.run_collapse_case`).
@@ -128,13 +170,24 @@ def run_bench(suite="quick", out_dir="bench", *, dem_reference=None, peer=None, 
     # absolute: sections run child processes in other working directories
     out_dir = Path(out_dir).resolve()
     dem_reference = Path(dem_reference).resolve() if dem_reference is not None else None
-    ctx = Context(spec, out_dir, dem_reference=dem_reference, peer=peer, workers=workers, scheduler=scheduler,
-                  progress=progress, resume=resume)
+    ctx = Context(
+        spec,
+        out_dir,
+        dem_reference=dem_reference,
+        peer=peer,
+        workers=workers,
+        scheduler=scheduler,
+        progress=progress,
+        resume=resume,
+    )
     ctx.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    meta = {"machine": machine_info(), "versions": versions(),
-            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "command": command or f"hybridgran bench --suite {suite} --out {out_dir}"}
+    meta = {
+        "machine": machine_info(),
+        "versions": versions(),
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "command": command or f"hybridgran bench --suite {suite} --out {out_dir}",
+    }
     results = {}
     order = [name for name in SECTIONS if not only or name in only]
     # DEM first so that its converged run can serve as the SPH's DEM reference when none was given
@@ -157,16 +210,27 @@ def run_bench(suite="quick", out_dir="bench", *, dem_reference=None, peer=None, 
         ctx.sections[name] = {"status": status, "reason": reason or None, "wall_time_s": time.perf_counter() - t0}
         results[name] = section
     meta["machine"]["load_average_end"] = machine_info()["load_average"]
-    data = {"format": FORMAT, "version": VERSION, "suite": suite, "suite_description": spec.description,
-            "suite_spec": _spec_dict(spec), "metadata": meta, "tolerance": TOLERANCE,
-            "sections": ctx.sections, "rows": ctx.rows, **results,
-            "wall_time_s": time.perf_counter() - started}
+    data = {
+        "format": FORMAT,
+        "version": VERSION,
+        "suite": suite,
+        "suite_description": spec.description,
+        "suite_spec": _spec_dict(spec),
+        "metadata": meta,
+        "tolerance": TOLERANCE,
+        "sections": ctx.sections,
+        "rows": ctx.rows,
+        **results,
+        "wall_time_s": time.perf_counter() - started,
+    }
     from hybridgran.bench.plots import write_figures
     from hybridgran.bench.tables import write_readme_table, write_tables
 
-    data["files"] = {"tables": write_tables(ctx.out, data, ctx.stability_rows),
-                     "figures": write_figures(ctx.out, data, ctx.stability_rows),
-                     "readme_table": str(write_readme_table(ctx.out / "README_table.md", data).name)}
+    data["files"] = {
+        "tables": write_tables(ctx.out, data, ctx.stability_rows),
+        "figures": write_figures(ctx.out, data, ctx.stability_rows),
+        "readme_table": str(write_readme_table(ctx.out / "README_table.md", data).name),
+    }
     write_json(ctx.out / "bench.json", data)
     return data
 

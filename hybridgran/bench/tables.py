@@ -1,12 +1,20 @@
 """CSV tables of a bench run and the short README table (Markdown)."""
+
 from pathlib import Path
 
 from hybridgran.bench.context import ROW_FIELDS
 from hybridgran.io.files import atomic_path, write_csv
 
-RUN_EXTRAS = ("seed", "grain_diameter_m", "velocity_mps", "tau_over_p", "err_tau_over_p_rel", "lammps_time_s",
-              "python_overhead_rel",
-              *(f"err_A{k}_rel" for k in range(1, 7)))
+RUN_EXTRAS = (
+    "seed",
+    "grain_diameter_m",
+    "velocity_mps",
+    "tau_over_p",
+    "err_tau_over_p_rel",
+    "lammps_time_s",
+    "python_overhead_rel",
+    *(f"err_A{k}_rel" for k in range(1, 7)),
+)
 
 
 def _columns(rows, names):
@@ -39,38 +47,126 @@ def write_tables(out_dir, data, stability_rows):
                 orders.append({"solver": solver, "series": series, "metric": metric, **info})
     put("convergence_order.csv", orders, ("solver", "series", "metric", "order", "n_points", "reason"))
     tp = [r for size in (data.get("throughput") or {}).get("sizes", []) for r in size.get("rows", [])]
-    put("throughput.csv", tp, ("solver", "order", "threads", "n_particles", "n_wall_particles", "n_steps",
-                               "pairs_per_step", "table_entries_per_step", "neighbours_per_particle", "wall_time_s",
-                               "step_time_s", "particle_steps_per_s", "pair_interactions_per_s",
-                               "bound_pair_interactions_per_s", "bound_particle_steps_per_s", "sph_vs_bound"))
+    put(
+        "throughput.csv",
+        tp,
+        (
+            "solver",
+            "order",
+            "threads",
+            "n_particles",
+            "n_wall_particles",
+            "n_steps",
+            "pairs_per_step",
+            "table_entries_per_step",
+            "neighbours_per_particle",
+            "wall_time_s",
+            "step_time_s",
+            "particle_steps_per_s",
+            "pair_interactions_per_s",
+            "bound_pair_interactions_per_s",
+            "bound_particle_steps_per_s",
+            "sph_vs_bound",
+        ),
+    )
     breakdown = []
     for size in (data.get("throughput") or {}).get("sizes", []):
         bd = size.get("step_breakdown") or {}
         n = size["rows"][0]["n_particles"] if size.get("rows") else None
         for name, sec in (bd.get("per_step_s") or {}).items():
-            breakdown.append({"n_particles": n, "threads": bd.get("threads"), "part": name, "seconds_per_step": sec,
-                              "share": bd["share"][name]})
+            breakdown.append(
+                {
+                    "n_particles": n,
+                    "threads": bd.get("threads"),
+                    "part": name,
+                    "seconds_per_step": sec,
+                    "share": bd["share"][name],
+                }
+            )
         if bd.get("per_step_s"):
-            breakdown.append({"n_particles": n, "threads": bd.get("threads"), "part": "python between the calls",
-                              "seconds_per_step": bd["step_time_s"] * bd["python_between_calls_share"],
-                              "share": bd["python_between_calls_share"]})
+            breakdown.append(
+                {
+                    "n_particles": n,
+                    "threads": bd.get("threads"),
+                    "part": "python between the calls",
+                    "seconds_per_step": bd["step_time_s"] * bd["python_between_calls_share"],
+                    "share": bd["python_between_calls_share"],
+                }
+            )
     put("step_breakdown.csv", breakdown, ("n_particles", "threads", "part", "seconds_per_step", "share"))
     mem = data.get("memory") or {}
-    put("memory_sph.csv", mem.get("sph") or [], ("target_n_particles", "n_particles", "rss_peak_growth_bytes",
-                                                 "rss_bytes_per_particle", "tracemalloc_peak_bytes",
-                                                 "tracemalloc_bytes_per_particle", "solver_array_bytes_per_particle",
-                                                 "build_wall_time_s", "steps_wall_time_s", "meets_target_2kB",
-                                                 "reason"))
-    put("memory_postprocess.csv", (mem.get("postprocess") or {}).get("rows", []),
-        ("n_frames", "n_atoms", "dump_bytes", "tracemalloc_peak_bytes", "rss_peak_growth_bytes", "wall_time_s",
-         "reason"))
-    put("stability.csv", stability_rows, ("label", "axis", "dt_factor", "spacing_m", "aspect_ratio",
-                                          "initial_packing", "law_stiffness", "long_run", "disorder", "status",
-                                          "reason", "wall_time_s", "n_particles", "n_steps", "runout_m", "at_rest"))
-    put("skips.csv", (data.get("skips") or {}).get("rows", []),
-        ("skip", "solver", "measured", "speedup", "err_runout_rel", "err_height_rel", "err_angle_deg",
-         "err_profile_l2", "changes_answer", "wall_time_with_skip_s", "wall_time_without_skip_s", "timed_repeats",
-         "repeats_identical", "reason"))
+    put(
+        "memory_sph.csv",
+        mem.get("sph") or [],
+        (
+            "target_n_particles",
+            "n_particles",
+            "rss_peak_growth_bytes",
+            "rss_bytes_per_particle",
+            "tracemalloc_peak_bytes",
+            "tracemalloc_bytes_per_particle",
+            "solver_array_bytes_per_particle",
+            "build_wall_time_s",
+            "steps_wall_time_s",
+            "meets_target_2kB",
+            "reason",
+        ),
+    )
+    put(
+        "memory_postprocess.csv",
+        (mem.get("postprocess") or {}).get("rows", []),
+        (
+            "n_frames",
+            "n_atoms",
+            "dump_bytes",
+            "tracemalloc_peak_bytes",
+            "rss_peak_growth_bytes",
+            "wall_time_s",
+            "reason",
+        ),
+    )
+    put(
+        "stability.csv",
+        stability_rows,
+        (
+            "label",
+            "axis",
+            "dt_factor",
+            "spacing_m",
+            "aspect_ratio",
+            "initial_packing",
+            "law_stiffness",
+            "long_run",
+            "disorder",
+            "status",
+            "reason",
+            "wall_time_s",
+            "n_particles",
+            "n_steps",
+            "runout_m",
+            "at_rest",
+        ),
+    )
+    put(
+        "skips.csv",
+        (data.get("skips") or {}).get("rows", []),
+        (
+            "skip",
+            "solver",
+            "measured",
+            "speedup",
+            "err_runout_rel",
+            "err_height_rel",
+            "err_angle_deg",
+            "err_profile_l2",
+            "changes_answer",
+            "wall_time_with_skip_s",
+            "wall_time_without_skip_s",
+            "timed_repeats",
+            "repeats_identical",
+            "reason",
+        ),
+    )
     return written
 
 
@@ -86,41 +182,56 @@ def readme_table(data):
     """The README table (Markdown) of a bench run's bench.json dict."""
     suite = data["suite"]
     meta = data["metadata"]["machine"]
-    lines = [f"Benchmark (`hybridgran bench --suite {suite}`), {meta.get('cpu_count')} x "
-             f"{meta.get('cpu_model') or 'unknown CPU'}, {data['metadata']['date']}"
-             + (f", load average at start {meta['load_average'][0]:.2f}" if meta.get("load_average") else "") + ".",
-             "", "| quantity | value | target |", "| --- | --- | --- |"]
+    lines = [
+        f"Benchmark (`hybridgran bench --suite {suite}`), {meta.get('cpu_count')} x "
+        f"{meta.get('cpu_model') or 'unknown CPU'}, {data['metadata']['date']}"
+        + (f", load average at start {meta['load_average'][0]:.2f}" if meta.get("load_average") else "")
+        + ".",
+        "",
+        "| quantity | value | target |",
+        "| --- | --- | --- |",
+    ]
     rows = data["rows"]
     for solver, what in (("sph", "SPH"), ("dem", "DEM (LAMMPS)")):
         default = [r for r in rows if r["solver"] == solver and r["is_default"]]
         if default:
             r = default[0]
-            lines.append(f"| {what} default ({_fmt(r['resolution'] * 1e3, '.3g', ' mm')}, dt factor "
-                         f"{_fmt(r['dt_factor'], 'g')}): wall time, particles | {_fmt(r['wall_time_s'], '.1f', ' s')}, "
-                         f"{_fmt(r['n_particles'], '.0f')} | |")
-            lines.append(f"| {what} default vs finest run: runout, height, angle, profile L2 | "
-                         f"{_fmt(r['err_runout_rel'], '.1%')}, {_fmt(r['err_height_rel'], '.1%')}, "
-                         f"{_fmt(r['err_angle_deg'], '.1f', '°')}, {_fmt(r['err_profile_l2'], '.3f')} | |")
+            lines.append(
+                f"| {what} default ({_fmt(r['resolution'] * 1e3, '.3g', ' mm')}, dt factor "
+                f"{_fmt(r['dt_factor'], 'g')}): wall time, particles | {_fmt(r['wall_time_s'], '.1f', ' s')}, "
+                f"{_fmt(r['n_particles'], '.0f')} | |"
+            )
+            lines.append(
+                f"| {what} default vs finest run: runout, height, angle, profile L2 | "
+                f"{_fmt(r['err_runout_rel'], '.1%')}, {_fmt(r['err_height_rel'], '.1%')}, "
+                f"{_fmt(r['err_angle_deg'], '.1f', '°')}, {_fmt(r['err_profile_l2'], '.3f')} | |"
+            )
             if solver == "sph" and r.get("err_profile_l2_dem") is not None:
-                lines.append(f"| SPH default vs DEM: runout, height, angle, profile L2 | "
-                             f"{_fmt(r['err_runout_rel_dem'], '.1%')}, {_fmt(r['err_height_rel_dem'], '.1%')}, "
-                             f"{_fmt(r['err_angle_deg_dem'], '.1f', '°')}, {_fmt(r['err_profile_l2_dem'], '.3f')} | |")
+                lines.append(
+                    f"| SPH default vs DEM: runout, height, angle, profile L2 | "
+                    f"{_fmt(r['err_runout_rel_dem'], '.1%')}, {_fmt(r['err_height_rel_dem'], '.1%')}, "
+                    f"{_fmt(r['err_angle_deg_dem'], '.1f', '°')}, {_fmt(r['err_profile_l2_dem'], '.3f')} | |"
+                )
     refs = (data.get("shear_convergence") or {}).get("references") or {}
     for r in rows:
         if r["solver"] == "shearcell" and not r["is_reference"] and r["status"] == "ok":
             study = r["study"].replace("shear cell ", "")
-            lines.append(f"| shear cell, {study}: {r['label']} against {refs.get(study, 'the reference')}: change in "
-                         f"tau/P, A1, A4 (wall time) | {_fmt(r.get('err_tau_over_p_rel'), '.1%')}, "
-                         f"{_fmt(r.get('err_A1_rel'), '.1%')}, {_fmt(r.get('err_A4_rel'), '.1%')} "
-                         f"({_fmt(r['wall_time_s'], '.0f', ' s')}) | |")
+            lines.append(
+                f"| shear cell, {study}: {r['label']} against {refs.get(study, 'the reference')}: change in "
+                f"tau/P, A1, A4 (wall time) | {_fmt(r.get('err_tau_over_p_rel'), '.1%')}, "
+                f"{_fmt(r.get('err_A1_rel'), '.1%')}, {_fmt(r.get('err_A4_rel'), '.1%')} "
+                f"({_fmt(r['wall_time_s'], '.0f', ' s')}) | |"
+            )
     sc = data.get("sph_convergence") or {}
     spread = sc.get("reference_spread")
     if spread:
-        lines.append(f"| SPH finest run repeated {sc['reference_repeats']}x from starts perturbed by "
-                     f"{sc['reference_repeat_disorder']:g} spacings: largest change in runout, height, angle, "
-                     f"profile L2 (errors below it are round-off chaos) | "
-                     f"{_fmt(spread['err_runout_rel'], '.1%')}, {_fmt(spread['err_height_rel'], '.1%')}, "
-                     f"{_fmt(spread['err_angle_deg'], '.1f', '°')}, {_fmt(spread['err_profile_l2'], '.3f')} | |")
+        lines.append(
+            f"| SPH finest run repeated {sc['reference_repeats']}x from starts perturbed by "
+            f"{sc['reference_repeat_disorder']:g} spacings: largest change in runout, height, angle, "
+            f"profile L2 (errors below it are round-off chaos) | "
+            f"{_fmt(spread['err_runout_rel'], '.1%')}, {_fmt(spread['err_height_rel'], '.1%')}, "
+            f"{_fmt(spread['err_angle_deg'], '.1f', '°')}, {_fmt(spread['err_profile_l2'], '.3f')} | |"
+        )
     orders = sc.get("observed_order", {})
     for series, metrics in orders.items():
         p = metrics.get("err_profile_l2", {}).get("order")
@@ -129,28 +240,41 @@ def readme_table(data):
     for size in tp.get("sizes", []):
         for r in size.get("rows", []):
             if r["order"] == "cell-sorted":
-                lines.append(f"| SPH throughput, {r['n_particles']} particles, {r['threads']} thread(s): "
-                             f"particle-steps/s, pair interactions/s | {_fmt(r['particle_steps_per_s'], '.3g')}, "
-                             f"{_fmt(r['pair_interactions_per_s'], '.3g')} | |")
-                lines.append(f"| sph_vs_bound ({r['n_particles']} particles, {r['threads']} thread(s)) | "
-                             f"{_fmt(r['sph_vs_bound'], '.2f')} | >= 0.5 |")
+                lines.append(
+                    f"| SPH throughput, {r['n_particles']} particles, {r['threads']} thread(s): "
+                    f"particle-steps/s, pair interactions/s | {_fmt(r['particle_steps_per_s'], '.3g')}, "
+                    f"{_fmt(r['pair_interactions_per_s'], '.3g')} | |"
+                )
+                lines.append(
+                    f"| sph_vs_bound ({r['n_particles']} particles, {r['threads']} thread(s)) | "
+                    f"{_fmt(r['sph_vs_bound'], '.2f')} | >= 0.5 |"
+                )
     for size in tp.get("sizes", []):
         share = (size.get("step_breakdown") or {}).get("share") or {}
         if share:
             top = sorted(share.items(), key=lambda kv: -kv[1])[:3]
-            lines.append(f"| SPH step time by kernel ({size['rows'][0]['n_particles']} particles) | "
-                         + ", ".join(f"{k.split('.')[-1]} {v:.0%}" for k, v in top) + " | |")
+            lines.append(
+                f"| SPH step time by kernel ({size['rows'][0]['n_particles']} particles) | "
+                + ", ".join(f"{k.split('.')[-1]} {v:.0%}" for k, v in top)
+                + " | |"
+            )
         cap = (size.get("step_breakdown") or {}).get("pair_loops_cap_sph_vs_bound")
         if cap is not None:
-            lines.append(f"| sph_vs_bound of the two pair loops alone ({size['rows'][0]['n_particles']} particles, "
-                         f"{size['step_breakdown']['threads']} thread(s)) | {cap:.2f} | |")
+            lines.append(
+                f"| sph_vs_bound of the two pair loops alone ({size['rows'][0]['n_particles']} particles, "
+                f"{size['step_breakdown']['threads']} thread(s)) | {cap:.2f} | |"
+            )
     peer = tp.get("peer") or {}
     if peer.get("status") == "ok":
-        lines.append(f"| PySPH {peer.get('version')} 2-D dam break, {peer.get('n_particles')} particles, 1 thread: "
-                     f"particle-steps/s, pair interactions/s | {_fmt(peer.get('particle_steps_per_s'), '.3g')}, "
-                     f"{_fmt(peer.get('pair_interactions_per_s'), '.3g')} | |")
-        lines.append(f"| ours / PySPH {peer.get('version')} pair interactions/s (1 thread) | "
-                     f"{_fmt(tp.get('ours_over_pysph'), '.2f')} | >= 1.5 |")
+        lines.append(
+            f"| PySPH {peer.get('version')} 2-D dam break, {peer.get('n_particles')} particles, 1 thread: "
+            f"particle-steps/s, pair interactions/s | {_fmt(peer.get('particle_steps_per_s'), '.3g')}, "
+            f"{_fmt(peer.get('pair_interactions_per_s'), '.3g')} | |"
+        )
+        lines.append(
+            f"| ours / PySPH {peer.get('version')} pair interactions/s (1 thread) | "
+            f"{_fmt(tp.get('ours_over_pysph'), '.2f')} | >= 1.5 |"
+        )
     else:
         lines.append(f"| ours / PySPH pair interactions/s | n/a: {peer.get('reason', 'not run')} | >= 1.5 |")
     mem = data.get("memory") or {}
@@ -160,56 +284,85 @@ def readme_table(data):
     pp = mem.get("postprocess") or {}
     if pp.get("rows"):
         frames = [r["n_frames"] for r in pp["rows"]]
-        lines.append(f"| post-processor peak memory, {frames[-1]} frames / {frames[0]} frames | "
-                     f"{_fmt(pp.get('peak_ratio_many_over_few'), '.2f')} | ~1 (independent of frames) |")
+        lines.append(
+            f"| post-processor peak memory, {frames[-1]} frames / {frames[0]} frames | "
+            f"{_fmt(pp.get('peak_ratio_many_over_few'), '.2f')} | ~1 (independent of frames) |"
+        )
     oh = data.get("dem_overhead") or {}
     if oh.get("overhead_rel") is not None:
-        extra = "".join(f", {label} {_fmt(oh.get(key), '.1%')}" for label, key in
-                        (("in-run", "in_run_overhead_rel"), ("CPU", "cpu_overhead_rel")) if oh.get(key) is not None)
-        size = (f"{oh.get('n_particles')} grains" + (f", median of {oh['repeats']} alternating pairs"
-                                                     if oh.get("repeats", 1) > 1 else "")
-                + ("" if oh.get("representative", True) else
-                   ", tiny bed: start-up dominates; the full suite's is the real size"))
-        lines.append(f"| DEM overhead of hybridgran crosscheck over bare `lmp -in` ({size}) | "
-                     f"{_fmt(oh['overhead_rel'], '.1%')} ({_fmt(oh.get('overhead_s'), '.1f', ' s')} of "
-                     f"{_fmt(oh.get('bare_lmp_wall_time_s'), '.0f', ' s')}{extra}) | <= 5 % |")
+        extra = "".join(
+            f", {label} {_fmt(oh.get(key), '.1%')}"
+            for label, key in (("in-run", "in_run_overhead_rel"), ("CPU", "cpu_overhead_rel"))
+            if oh.get(key) is not None
+        )
+        size = (
+            f"{oh.get('n_particles')} grains"
+            + (f", median of {oh['repeats']} alternating pairs" if oh.get("repeats", 1) > 1 else "")
+            + (
+                ""
+                if oh.get("representative", True)
+                else ", tiny bed: start-up dominates; the full suite's is the real size"
+            )
+        )
+        lines.append(
+            f"| DEM overhead of hybridgran crosscheck over bare `lmp -in` ({size}) | "
+            f"{_fmt(oh['overhead_rel'], '.1%')} ({_fmt(oh.get('overhead_s'), '.1f', ' s')} of "
+            f"{_fmt(oh.get('bare_lmp_wall_time_s'), '.0f', ' s')}{extra}) | <= 5 % |"
+        )
     st = data.get("stability") or {}
     if st.get("counts"):
         c = st["counts"]
-        lines.append(f"| stability sweep: stable / unstable-diagnosed / crashed of {st['n_cases']} | "
-                     f"{c['stable']} / {c['unstable-diagnosed']} / {c['crashed']} | 0 crashed |")
+        lines.append(
+            f"| stability sweep: stable / unstable-diagnosed / crashed of {st['n_cases']} | "
+            f"{c['stable']} / {c['unstable-diagnosed']} / {c['crashed']} | 0 crashed |"
+        )
         margin = st.get("margin")
-        lines.append(f"| stability margin of the default dt factor {st['default_dt_factor']:g} | "
-                     + (("≥ " if st.get("margin_censored") else "") + _fmt(margin, '.2g', ' x') if margin else
-                        f"n/a ({st.get('margin_reason')})") + " | > 1 |")
+        lines.append(
+            f"| stability margin of the default dt factor {st['default_dt_factor']:g} | "
+            + (
+                ("≥ " if st.get("margin_censored") else "") + _fmt(margin, ".2g", " x")
+                if margin
+                else f"n/a ({st.get('margin_reason')})"
+            )
+            + " | > 1 |"
+        )
     sk = data.get("skips") or {}
-    base = (sk.get("baseline_spread") or {})
+    base = sk.get("baseline_spread") or {}
     if base.get("spread"):
         sp = base["spread"]
-        lines.append(f"| SPH skips' baseline repeated {base['repeats']}x from starts perturbed by "
-                     f"{base['disorder_spacings']:g} spacings: largest change in runout, height, angle, profile L2 | "
-                     f"{_fmt(sp['err_runout_rel'], '.1%')}, {_fmt(sp['err_height_rel'], '.1%')}, "
-                     f"{_fmt(sp['err_angle_deg'], '.1f', '°')}, {_fmt(sp['err_profile_l2'], '.3f')} | |")
+        lines.append(
+            f"| SPH skips' baseline repeated {base['repeats']}x from starts perturbed by "
+            f"{base['disorder_spacings']:g} spacings: largest change in runout, height, angle, profile L2 | "
+            f"{_fmt(sp['err_runout_rel'], '.1%')}, {_fmt(sp['err_height_rel'], '.1%')}, "
+            f"{_fmt(sp['err_angle_deg'], '.1f', '°')}, {_fmt(sp['err_profile_l2'], '.3f')} | |"
+        )
     for r in sk.get("rows", []):
         if r.get("measured"):
             spread = " (within the round-off spread)" if r.get("within_reference_spread") else ""
-            runs = r.get("timed_repeats")   # None: timed inside one process (the wall loops)
+            runs = r.get("timed_repeats")  # None: timed inside one process (the wall loops)
             how = [] if sk.get("representative", True) or not runs else ["miniature bed: start-up dominates"]
             how += [f"fastest of {runs} runs each"] if (runs or 1) > 1 else []
             how = f" ({'; '.join(how)})" if how else ""
-            lines.append(f"| skip {r['skip']}{how}: speedup, changes the answer | {_fmt(r['speedup'], '.2f', ' x')}, "
-                         f"{_fmt(r['changes_answer'])}{spread} | no change beyond tolerance |")
-    lines += ["", f"Regenerate: `hybridgran bench --suite {suite} --out DIR` (full tables in DIR/bench.json and "
-              "DIR/*.csv)."]
+            lines.append(
+                f"| skip {r['skip']}{how}: speedup, changes the answer | {_fmt(r['speedup'], '.2f', ' x')}, "
+                f"{_fmt(r['changes_answer'])}{spread} | no change beyond tolerance |"
+            )
+    lines += [
+        "",
+        f"Regenerate: `hybridgran bench --suite {suite} --out DIR` (full tables in DIR/bench.json and DIR/*.csv).",
+    ]
     return "\n".join(lines) + "\n"
 
 
 def _memory_row(r, form):
     arrays = r.get("solver_array_bytes_per_particle")
-    return (f"| SPH peak memory per particle ({form}) at {r['target_n_particles']:.0e} particles | "
-            f"{_fmt(r.get('rss_bytes_per_particle'), '.0f', ' B')}"
-            + (f" (solver arrays {arrays:.0f} B)" if arrays else "")
-            + (f" ({r['reason']})" if r.get("reason") else "") + " | <= 2 kB |")
+    return (
+        f"| SPH peak memory per particle ({form}) at {r['target_n_particles']:.0e} particles | "
+        f"{_fmt(r.get('rss_bytes_per_particle'), '.0f', ' B')}"
+        + (f" (solver arrays {arrays:.0f} B)" if arrays else "")
+        + (f" ({r['reason']})" if r.get("reason") else "")
+        + " | <= 2 kB |"
+    )
 
 
 def write_readme_table(path, data):

@@ -1,5 +1,6 @@
 """The ``hybridgran`` command line: one module per command in this package, each with ``add_cli``
 (register its parser) and ``handler`` (run it)."""
+
 import argparse
 import sys
 
@@ -12,8 +13,8 @@ COMMANDS = (run, calibrate, postprocess, collapse, crosscheck, report, bench)
 
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog="hybridgran",
-        description="DEM-calibrated continuum mechanics for granular matter (SI units throughout).")
+        prog="hybridgran", description="DEM-calibrated continuum mechanics for granular matter (SI units throughout)."
+    )
     parser.add_argument("--version", action="version", version=f"hybridgran {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for command in COMMANDS:
@@ -39,5 +40,3 @@ def main(argv=None):
         print("interrupted", file=sys.stderr)
         return 130
     return int(result or 0)
-
-

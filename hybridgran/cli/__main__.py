@@ -1,4 +1,5 @@
 """``python -m hybridgran.cli``: the command line."""
+
 import sys
 
 from hybridgran.cli import main

@@ -1,4 +1,5 @@
 """``hybridgran bench``: run time against error, throughput, memory, stability and skips."""
+
 import argparse
 import os
 from pathlib import Path
@@ -9,25 +10,44 @@ from hybridgran.bench import suite
 def add_cli(subparsers):
     """Register ``bench`` on an argparse ``subparsers``."""
     parser = subparsers.add_parser(
-        "bench", help="benchmarks: run time vs error, throughput, memory, stability, skips",
-        description=suite.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        "bench",
+        help="benchmarks: run time vs error, throughput, memory, stability, skips",
+        description=suite.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--suite", default="quick", choices=sorted(suite.SUITES), help="what to run (default quick)")
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
-    parser.add_argument("--dem-reference", type=Path, metavar="DIR",
-                        help="a 'hybridgran crosscheck' output of the same scene: SPH errors against the DEM")
+    parser.add_argument(
+        "--dem-reference",
+        type=Path,
+        metavar="DIR",
+        help="a 'hybridgran crosscheck' output of the same scene: SPH errors against the DEM",
+    )
     peer = parser.add_mutually_exclusive_group()
-    peer.add_argument("--peer", dest="peer", action="store_true", default=None,
-                      help="measure PySPH 1.0b2 side by side (default: only in the full suite)")
+    peer.add_argument(
+        "--peer",
+        dest="peer",
+        action="store_true",
+        default=None,
+        help="measure PySPH 1.0b2 side by side (default: only in the full suite)",
+    )
     peer.add_argument("--no-peer", dest="peer", action="store_false")
-    parser.add_argument("--only", default="", metavar="SECTIONS",
-                        help=f"comma list of sections to run ({', '.join(suite.SECTIONS)})")
+    parser.add_argument(
+        "--only", default="", metavar="SECTIONS", help=f"comma list of sections to run ({', '.join(suite.SECTIONS)})"
+    )
     parser.add_argument("--workers", type=int, default=2, help="stability cases run concurrently")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="a Dask scheduler address for the stability sweep, or 'pool' for a process pool "
-                             "(default: a Dask local cluster when dask.distributed is installed)")
-    parser.add_argument("--resume", action="store_true",
-                        help="reuse the SPH, DEM and shear-cell convergence cases already finished in --out by an "
-                             "earlier bench with the same settings (their recorded wall times are kept)")
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="a Dask scheduler address for the stability sweep, or 'pool' for a process pool "
+        "(default: a Dask local cluster when dask.distributed is installed)",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="reuse the SPH, DEM and shear-cell convergence cases already finished in --out by an "
+        "earlier bench with the same settings (their recorded wall times are kept)",
+    )
     parser.set_defaults(func=handler)
     return parser
 
@@ -47,12 +67,24 @@ def _command_line(args):
 
 def handler(args):
     only = tuple(s.strip() for s in args.only.split(",") if s.strip())
-    data = suite.run_bench(args.suite, args.out, dem_reference=args.dem_reference, peer=args.peer, only=only,
-                     workers=args.workers, scheduler=args.scheduler,
-                     progress=not os.environ.get("HYBRIDGRAN_QUIET"), command=_command_line(args), resume=args.resume)
+    data = suite.run_bench(
+        args.suite,
+        args.out,
+        dem_reference=args.dem_reference,
+        peer=args.peer,
+        only=only,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not os.environ.get("HYBRIDGRAN_QUIET"),
+        command=_command_line(args),
+        resume=args.resume,
+    )
     failed = [k for k, v in data["sections"].items() if v["status"] == "failed"]
     for name, sec in data["sections"].items():
-        print(f"{name}: {sec['status']}" + (f" ({sec['reason']})" if sec["reason"] else "")
-              + f" [{sec['wall_time_s']:.0f} s]")
+        print(
+            f"{name}: {sec['status']}"
+            + (f" ({sec['reason']})" if sec["reason"] else "")
+            + f" [{sec['wall_time_s']:.0f} s]"
+        )
     print(f"bench {args.suite} -> {Path(args.out) / 'bench.json'}, {Path(args.out) / 'README_table.md'}")
     return 1 if failed else 0

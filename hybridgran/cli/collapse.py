@@ -1,4 +1,5 @@
 """``hybridgran collapse``: run a collapse scene with the SPH solver and write its outputs."""
+
 from pathlib import Path
 
 
@@ -7,15 +8,23 @@ def add_cli(subparsers):
     from hybridgran.config.scene import builtin_scenes
 
     p = subparsers.add_parser(
-        "collapse", help="SPH collapse of a settled bed whose side walls are removed",
+        "collapse",
+        help="SPH collapse of a settled bed whose side walls are removed",
         description="Settle a bed in its box, remove the walls the scene names, run to rest or t_end "
-                    "and write summary.json, profiles.csv, a VTU time series (collapse.pvd) and figures.")
-    p.add_argument("--scene", default="one-sided",
-                   help=f"built-in scene ({', '.join(builtin_scenes())}) or a scene TOML file")
+        "and write summary.json, profiles.csv, a VTU time series (collapse.pvd) and figures.",
+    )
+    p.add_argument(
+        "--scene", default="one-sided", help=f"built-in scene ({', '.join(builtin_scenes())}) or a scene TOML file"
+    )
     p.add_argument("--law", default=None, help="law JSON from 'hybridgran calibrate' (default: embedded law)")
     p.add_argument("--materials", default=None, help="materials TOML (default: packaged glass beads)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scene value, e.g. --set sph.spacing_m=0.002 (repeatable)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override a scene value, e.g. --set sph.spacing_m=0.002 (repeatable)",
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -29,10 +38,18 @@ def handler(args):
     from hybridgran.sph.run import run_collapse
 
     scene = load_scene(args.scene, list(args.set))
-    summary = run_collapse(scene, law=args.law, materials=args.materials, out_dir=Path(args.out),
-                           resume=args.resume, progress=False if args.quiet else None)
-    print(f"{scene.name}: {summary['n_particles']} particles, {summary['n_steps']} steps, "
-          f"t = {summary['t_end_s']:.3f} s, at rest: {summary['at_rest']}; runout {summary['runout_m'] * 1e3:.1f} mm, "
-          f"final height {summary['final_height_m'] * 1e3:.1f} mm, angle {summary['angle_of_repose_deg']:.1f} deg "
-          f"-> {Path(args.out) / 'summary.json'}")
+    summary = run_collapse(
+        scene,
+        law=args.law,
+        materials=args.materials,
+        out_dir=Path(args.out),
+        resume=args.resume,
+        progress=False if args.quiet else None,
+    )
+    print(
+        f"{scene.name}: {summary['n_particles']} particles, {summary['n_steps']} steps, "
+        f"t = {summary['t_end_s']:.3f} s, at rest: {summary['at_rest']}; runout {summary['runout_m'] * 1e3:.1f} mm, "
+        f"final height {summary['final_height_m'] * 1e3:.1f} mm, angle {summary['angle_of_repose_deg']:.1f} deg "
+        f"-> {Path(args.out) / 'summary.json'}"
+    )
     return 0

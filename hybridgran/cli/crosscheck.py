@@ -1,4 +1,5 @@
 """``hybridgran crosscheck``: the same collapse run directly with DEM (LAMMPS or LIGGGHTS)."""
+
 import argparse
 import json
 import sys
@@ -22,12 +23,29 @@ def _progress_printer(engine, stream=sys.stderr):
 
 
 def handler(args):
-    summary = collapse.run_crosscheck(args.engine, args.scene, args.preset, args.set or None, args.out,
-                             materials=args.materials, nprocs=args.np,
-                             progress=_progress_printer(args.engine))
+    summary = collapse.run_crosscheck(
+        args.engine,
+        args.scene,
+        args.preset,
+        args.set or None,
+        args.out,
+        materials=args.materials,
+        nprocs=args.np,
+        progress=_progress_printer(args.engine),
+    )
     print(file=sys.stderr)
-    keys = ("engine", "grain_diameter_m", "n_particles", "n_steps", "wall_time_s", "runout_m",
-            "final_height_m", "angle_of_repose_deg", "n_scattered", "at_rest")
+    keys = (
+        "engine",
+        "grain_diameter_m",
+        "n_particles",
+        "n_steps",
+        "wall_time_s",
+        "runout_m",
+        "final_height_m",
+        "angle_of_repose_deg",
+        "n_scattered",
+        "at_rest",
+    )
     print(json.dumps({k: summary.get(k) for k in keys}, indent=1))
     print(Path(args.out) / "summary.json")
     return 0
@@ -35,16 +53,24 @@ def handler(args):
 
 def add_cli(subparsers):
     p = subparsers.add_parser(
-        "crosscheck", help="direct-DEM collapse in LAMMPS or LIGGGHTS, in the SPH collapse's formats",
-        description=collapse.__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter,
+        "crosscheck",
+        help="direct-DEM collapse in LAMMPS or LIGGGHTS, in the SPH collapse's formats",
+        description=collapse.__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="presets: quick = the scene at half size with 1.5 mm grains (CI-sized); full = "
-               f"{collapse.FULL_GRAIN_DIAMETER_M * 1e3:g} mm grains (converged). --set keys: section.key=value "
-               "of the scene schema, e.g. dem.grain_diameter_m=1.5e-3 column.height_m=0.03.")
+        f"{collapse.FULL_GRAIN_DIAMETER_M * 1e3:g} mm grains (converged). --set keys: section.key=value "
+        "of the scene schema, e.g. dem.grain_diameter_m=1.5e-3 column.height_m=0.03.",
+    )
     p.add_argument("--engine", required=True, choices=engines.ENGINES)
     p.add_argument("--scene", default="one-sided", help="one-sided | two-sided | a scene TOML")
     p.add_argument("--preset", default="quick", choices=sorted(collapse.PRESETS))
-    p.add_argument("--set", action="extend", nargs="+", metavar="KEY=VALUE",
-                   help="scene overrides (repeatable), e.g. --set dem.grain_diameter_m=1.5e-3")
+    p.add_argument(
+        "--set",
+        action="extend",
+        nargs="+",
+        metavar="KEY=VALUE",
+        help="scene overrides (repeatable), e.g. --set dem.grain_diameter_m=1.5e-3",
+    )
     p.add_argument("--materials", default=None, help="materials TOML (default: glass beads)")
     p.add_argument("--np", type=int, default=1, help="MPI ranks (LAMMPS: the wheel's mpich; LIGGGHTS: OpenMPI)")
     p.add_argument("--out", required=True, help="output folder")

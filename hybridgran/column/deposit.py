@@ -4,6 +4,7 @@ numbers by the same definitions: runout, final height and angle of repose of a d
 x is measured from the wall that stays (one-sided) or from the centre line (two-sided); heights are
 above the floor. All lengths in m.
 """
+
 import math
 from dataclasses import dataclass
 

@@ -62,14 +62,16 @@ What that confirms and what it does not
 The source paper (Yuu, Umekage, Koga & Mitsui, Fig. 4) reports an angle of repose of
 25° in both its computed and measured one-sided collapse of 200 µm glass beads in a 5 mm channel.
 """
+
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
 PAPER_ANGLE_OF_REPOSE_DEG = 25.0
-PAPER_ANGLE_SOURCE = ("Yuu, Umekage, Koga & Mitsui (source paper), Fig. 4: one-sided collapse of "
-                      "200 um glass beads, computed and measured angle of repose 25 deg")
+PAPER_ANGLE_SOURCE = (
+    "Yuu, Umekage, Koga & Mitsui (source paper), Fig. 4: one-sided collapse of "
+    "200 um glass beads, computed and measured angle of repose 25 deg"
+)
 PAPER_CHANNEL_WIDTH_M = 0.005  # the paper's Table 1: the container is 5 mm deep
 
 
@@ -89,13 +91,13 @@ class PiecewisePowerLaw:
     a_break: float
     citation: str
     confirmed: bool = True
-    transition: Optional[tuple] = None
+    transition: tuple | None = None
 
     def __call__(self, a):
         a = np.asarray(a, dtype=float)
         if np.any(~np.isfinite(a)) or np.any(a <= 0):
             raise ValueError(f"aspect ratio a = H0/L0 must be finite and > 0, got {a}")
-        value = np.where(a < self.a_break, self.c1 * a ** self.p1, self.c2 * a ** self.p2)
+        value = np.where(a < self.a_break, self.c1 * a**self.p1, self.c2 * a**self.p2)
         return float(value) if value.ndim == 0 else value
 
     def in_transition(self, a):
@@ -103,15 +105,21 @@ class PiecewisePowerLaw:
 
     def branches(self, a):
         """(lower branch, upper branch) at a: the two values the fit allows inside the transition."""
-        return self.c1 * a ** self.p1, self.c2 * a ** self.p2
+        return self.c1 * a**self.p1, self.c2 * a**self.p2
 
     @property
     def formula(self):
         def term(c, p):
-            return ("a" if p == 1 else f"a^{_exponent(p)}") if c == 1 else (
-                f"{c:g} a" if p == 1 else f"{c:g} a^{_exponent(p)}")
-        return (f"{self.quantity} = {term(self.c1, self.p1)} for a < {self.a_break:g}, "
-                f"{term(self.c2, self.p2)} for a > {self.a_break:g}")
+            return (
+                ("a" if p == 1 else f"a^{_exponent(p)}")
+                if c == 1
+                else (f"{c:g} a" if p == 1 else f"{c:g} a^{_exponent(p)}")
+            )
+
+        return (
+            f"{self.quantity} = {term(self.c1, self.p1)} for a < {self.a_break:g}, "
+            f"{term(self.c2, self.p2)} for a > {self.a_break:g}"
+        )
 
     @property
     def source(self):
@@ -135,54 +143,106 @@ class ExperimentChannel:
     key: str
     citation: str
     material: str
-    channel_width_m: Optional[float]
+    channel_width_m: float | None
     channel_width_confirmed: bool
-    channel_width_in_grains: Optional[float] = None
-    grain_diameter_m: Optional[float] = None
+    channel_width_in_grains: float | None = None
+    grain_diameter_m: float | None = None
     note: str = ""
 
 
-LUBE_2005_CITATION = ("Lube, Huppert, Sparks & Freundt (2005) Phys. Rev. E 72, 041301 "
-                      "(quasi-2-D channel)")
-LAJEUNESSE_2005_CITATION = ("Lajeunesse, Monnier & Homsy (2005) Phys. Fluids 17, 103302 "
-                            "(quasi-2-D channel, glass beads)")
+LUBE_2005_CITATION = "Lube, Huppert, Sparks & Freundt (2005) Phys. Rev. E 72, 041301 (quasi-2-D channel)"
+LAJEUNESSE_2005_CITATION = "Lajeunesse, Monnier & Homsy (2005) Phys. Fluids 17, 103302 (quasi-2-D channel, glass beads)"
 BALMFORTH_KERSWELL_2005_CITATION = "Balmforth & Kerswell (2005) J. Fluid Mech. 538, 399-428"
 
 LUBE_2005_RUNOUT = PiecewisePowerLaw(
-    "lube2005", "Lube et al. (2005)", "(L∞ − L0)/L0", 1.2, 1.0, 1.9, 2.0 / 3.0, 2.3, LUBE_2005_CITATION,
-    transition=(1.8, 2.8))
+    "lube2005",
+    "Lube et al. (2005)",
+    "(L∞ − L0)/L0",
+    1.2,
+    1.0,
+    1.9,
+    2.0 / 3.0,
+    2.3,
+    LUBE_2005_CITATION,
+    transition=(1.8, 2.8),
+)
 LUBE_2005_FINAL_HEIGHT = PiecewisePowerLaw(
-    "lube2005", "Lube et al. (2005)", "H∞/L0", 1.0, 1.0, 1.0, 2.0 / 5.0, 1.15, LUBE_2005_CITATION,
-    confirmed=False)
+    "lube2005", "Lube et al. (2005)", "H∞/L0", 1.0, 1.0, 1.0, 2.0 / 5.0, 1.15, LUBE_2005_CITATION, confirmed=False
+)
 LAJEUNESSE_2005_RUNOUT = PiecewisePowerLaw(
-    "lajeunesse2005", "Lajeunesse et al. (2005)", "(L∞ − L0)/L0", 1.8, 1.0, 2.3, 2.0 / 3.0, 3.0,
-    LAJEUNESSE_2005_CITATION, confirmed=False)
+    "lajeunesse2005",
+    "Lajeunesse et al. (2005)",
+    "(L∞ − L0)/L0",
+    1.8,
+    1.0,
+    2.3,
+    2.0 / 3.0,
+    3.0,
+    LAJEUNESSE_2005_CITATION,
+    confirmed=False,
+)
 LAJEUNESSE_2005_FINAL_HEIGHT = PiecewisePowerLaw(
-    "lajeunesse2005", "Lajeunesse et al. (2005)", "H∞/L0", 1.0, 1.0, 1.0, 1.0 / 3.0, 0.7,
-    LAJEUNESSE_2005_CITATION, confirmed=False)
+    "lajeunesse2005",
+    "Lajeunesse et al. (2005)",
+    "H∞/L0",
+    1.0,
+    1.0,
+    1.0,
+    1.0 / 3.0,
+    0.7,
+    LAJEUNESSE_2005_CITATION,
+    confirmed=False,
+)
 
 RUNOUT_SCALINGS = {s.key: s for s in (LUBE_2005_RUNOUT, LAJEUNESSE_2005_RUNOUT)}
 FINAL_HEIGHT_SCALINGS = {s.key: s for s in (LUBE_2005_FINAL_HEIGHT, LAJEUNESSE_2005_FINAL_HEIGHT)}
 
-CHANNELS = {c.key: c for c in (
-    ExperimentChannel("lube2005", LUBE_2005_CITATION, "natural grains (sand, rice, sugar)", 0.10, False,
-                      note="W = 0.10 m only in a tertiary note quoting the paper ([D])"),
-    ExperimentChannel("lajeunesse2005", LAJEUNESSE_2005_CITATION, "glass beads", None, False,
-                      note="neither W nor the bead diameter was found in a source read"),
-    ExperimentChannel("balmforth_kerswell2005_narrow", BALMFORTH_KERSWELL_2005_CITATION,
-                      "four granular media", None, False, channel_width_in_grains=10.0,
-                      note="'much narrower slots' [B]; W = 10 d from Kumar (2015) [C]; d not found"),
-    ExperimentChannel("balmforth_kerswell2005_wide", BALMFORTH_KERSWELL_2005_CITATION,
-                      "four granular media", None, False, channel_width_in_grains=200.0,
-                      note="'relatively wide channels' [B]; W = 200 d from Kumar (2015) [C]; d not found"),
-)}
+CHANNELS = {
+    c.key: c
+    for c in (
+        ExperimentChannel(
+            "lube2005",
+            LUBE_2005_CITATION,
+            "natural grains (sand, rice, sugar)",
+            0.10,
+            False,
+            note="W = 0.10 m only in a tertiary note quoting the paper ([D])",
+        ),
+        ExperimentChannel(
+            "lajeunesse2005",
+            LAJEUNESSE_2005_CITATION,
+            "glass beads",
+            None,
+            False,
+            note="neither W nor the bead diameter was found in a source read",
+        ),
+        ExperimentChannel(
+            "balmforth_kerswell2005_narrow",
+            BALMFORTH_KERSWELL_2005_CITATION,
+            "four granular media",
+            None,
+            False,
+            channel_width_in_grains=10.0,
+            note="'much narrower slots' [B]; W = 10 d from Kumar (2015) [C]; d not found",
+        ),
+        ExperimentChannel(
+            "balmforth_kerswell2005_wide",
+            BALMFORTH_KERSWELL_2005_CITATION,
+            "four granular media",
+            None,
+            False,
+            channel_width_in_grains=200.0,
+            note="'relatively wide channels' [B]; W = 200 d from Kumar (2015) [C]; d not found",
+        ),
+    )
+}
 
 BALMFORTH_KERSWELL_2005 = {
     "citation": BALMFORTH_KERSWELL_2005_CITATION,
     "runout_exponent": {"wide channel": (0.9, 0.1), "narrow slot": (0.65, 0.05)},
     "final_height_exponent": {"wide channel": 0.4, "narrow slot": 0.5},
     "note": "(L∞ − L)/L ∼ a^n and H∞/L ∼ a^m (from H/H∞ ∼ a^0.6 wide, a^0.5 narrow); "
-            "prefactors are material dependent, so no curve is drawn",
+    "prefactors are material dependent, so no curve is drawn",
     "read": "abstract, studylib.net/doc/11168842/399",
 }
 

@@ -1,4 +1,5 @@
 """The collapse's geometry, the same for every engine: where the floor lies and where x is measured from."""
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +30,7 @@ class CollapseGeometry:
     in the engine's x; direction: +1 when the material spreads toward +x, -1 toward -x (ignored for
     two-sided, which folds |x - origin|); initial_width_m: L0 (column width, or half-width for
     two-sided); initial_height_m: H0; bin_width_m: the profile bin (SPH spacing, DEM diameter)."""
+
     kind: str
     origin_x_m: float
     direction: int
@@ -41,11 +43,11 @@ class CollapseGeometry:
         """Geometry of a column standing on [left_wall_x, left_wall_x + width] with ``removed`` walls."""
         removed = set(removed)
         if removed == {"left", "right"}:
-            return cls("two-sided", left_wall_x_m + 0.5 * column_width_m, 1, 0.5 * column_width_m,
-                       column_height_m, bin_width_m)
+            return cls(
+                "two-sided", left_wall_x_m + 0.5 * column_width_m, 1, 0.5 * column_width_m, column_height_m, bin_width_m
+            )
         if removed == {"left"}:
-            return cls("one-sided", left_wall_x_m + column_width_m, -1, column_width_m, column_height_m,
-                       bin_width_m)
+            return cls("one-sided", left_wall_x_m + column_width_m, -1, column_width_m, column_height_m, bin_width_m)
         kind = "one-sided" if removed == {"right"} else "static"
         return cls(kind, left_wall_x_m, 1, column_width_m, column_height_m, bin_width_m)
 

@@ -16,18 +16,18 @@ the same files by the same definitions (:mod:`hybridgran.column.deposit`):
 
 Positions are (N, 2) as (x, z) or (N, 3) as (x, y, z), z up from the floor, metres.
 """
+
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from hybridgran.column.geometry import CollapseGeometry
 from hybridgran.column.deposit import free_surface_profile, measure_deposit
 from hybridgran.io.figures import pyplot, render, save_png, stacked_panels
 from hybridgran.io.files import atomic_path, write_csv, write_json
 
-PACKING_RANGE = (0.45, 0.65)       # colour scale of every packing-fraction map (SPH and DEM)
+PACKING_RANGE = (0.45, 0.65)  # colour scale of every packing-fraction map (SPH and DEM)
 PACKING_COLORMAP = "viridis"
 MAP_TIMES_S = (0.01, 0.05, 0.1, 0.2, 0.4)  # Fig. 3's 0.01 s and 0.05 s, then later; plus the last frame
 
@@ -74,14 +74,15 @@ class CollapseRecorder:
         self.map_times_s = tuple(map_times_s)
         self.rows = {"time_s": [], "x_m": [], "height_m": []}
         self.energy = {"time_s": [], "kinetic_energy_J": [], "released_potential_energy_J": []}
-        self.pvd = []          # (time, relative file)
-        self.maps = {}         # nominal map time -> (time, x, z, packing)
-        self.last = None       # (time, x, z, top, packing)
+        self.pvd = []  # (time, relative file)
+        self.maps = {}  # nominal map time -> (time, x, z, packing)
+        self.last = None  # (time, x, z, top, packing)
         self.n_frames = 0
 
     # --- frames -----------------------------------------------------------------------------
-    def add_frame(self, time_s, positions, top_offset, *, velocity=None, packing=None, stress=None,
-                  strain=None, point_data=None):
+    def add_frame(
+        self, time_s, positions, top_offset, *, velocity=None, packing=None, stress=None, strain=None, point_data=None
+    ):
         """Record one output time. Arrays are per particle; ``point_data`` adds named extra fields."""
         time_s = float(time_s)
         x, z = _xz(positions)
@@ -207,8 +208,9 @@ class CollapseRecorder:
         aspect = np.ptp(x_all) / max(np.ptp(z_all), 1e-12) if len(x_all) else None
         fig, axes, cax = stacked_panels(len(frames), aspect)
         for ax, (t, x, z, pk) in zip(axes, frames):
-            sc = ax.scatter(x, z, c=pk, s=4, cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0],
-                            vmax=PACKING_RANGE[1], linewidths=0)
+            sc = ax.scatter(
+                x, z, c=pk, s=4, cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0], vmax=PACKING_RANGE[1], linewidths=0
+            )
             ax.set_aspect("equal")
             ax.set_ylabel("z (m)")
             ax.set_title(f"t = {t:.3f} s", fontsize=9)
@@ -228,8 +230,13 @@ class CollapseRecorder:
         for t in pick:
             sel = times == t
             ax.plot(xs[sel] * 1e3, hs[sel] * 1e3, lw=1.2, label=f"{t:.2f} s")
-        ax.plot([0, g.initial_width_m * 1e3, g.initial_width_m * 1e3], [g.initial_height_m * 1e3] * 2 + [0],
-                "k:", lw=0.8, label="initial")
+        ax.plot(
+            [0, g.initial_width_m * 1e3, g.initial_width_m * 1e3],
+            [g.initial_height_m * 1e3] * 2 + [0],
+            "k:",
+            lw=0.8,
+            label="initial",
+        )
         ax.set_xlabel("x from the wall" if g.kind != "two-sided" else "|x| from the centre line")
         ax.set_xlabel(ax.get_xlabel() + " (mm)")
         ax.set_ylabel("height (mm)")
@@ -241,8 +248,14 @@ class CollapseRecorder:
     def state(self):
         """Picklable-free state (plain lists/arrays) for a checkpoint."""
         maps = {str(k): [v[0], v[1], v[2], v[3]] for k, v in self.maps.items()}
-        return {"rows": self.rows, "energy": self.energy, "pvd": self.pvd, "maps": maps, "last": self.last,
-                "n_frames": self.n_frames}
+        return {
+            "rows": self.rows,
+            "energy": self.energy,
+            "pvd": self.pvd,
+            "maps": maps,
+            "last": self.last,
+            "n_frames": self.n_frames,
+        }
 
     def restore(self, state):
         self.rows = {k: list(v) for k, v in state["rows"].items()}

@@ -3,6 +3,7 @@
 One TOML file, units in the key names. The reduced Young's modulus (for an affordable DEM time step)
 lives here, so the shear cell, the LAMMPS and LIGGGHTS collapses and the report all use the same one.
 """
+
 import math
 from dataclasses import dataclass
 from importlib import resources
@@ -13,8 +14,9 @@ from hybridgran.config.schema import Field, read_toml, validate
 SCHEMA = {
     "particle.diameter_m": Field(float, lo=0.0, lo_open=True, hi=0.1, help="mean grain diameter"),
     "particle.density_kgm3": Field(float, lo=1.0, hi=30000.0, help="solid density"),
-    "particle.size_spread": Field(float, 0.1, lo=0.0, hi=0.5,
-                                  help="relative half-width of the uniform diameter distribution"),
+    "particle.size_spread": Field(
+        float, 0.1, lo=0.0, hi=0.5, help="relative half-width of the uniform diameter distribution"
+    ),
     "contact.youngs_modulus_Pa": Field(float, lo=1e3, hi=1e12),
     "contact.poisson_ratio": Field(float, lo=0.0, hi=0.49),
     "contact.restitution": Field(float, lo=0.05, hi=1.0),

@@ -9,6 +9,7 @@ away at t = 0 of the collapse: ``["right"]`` is the one-sided collapse (paper Fi
 ``[sph]`` and ``[physics]`` belong to the SPH solver; ``[dem]`` is reserved for the DEM collapse,
 whose engineer extends :data:`DEM_FIELDS`.
 """
+
 import math
 from dataclasses import dataclass
 from importlib import resources
@@ -31,32 +32,54 @@ SPH_FIELDS = {
     "sph.output_interval_s": Field(float, 0.01, lo=0.0, lo_open=True, hi=1000.0),
     "sph.checkpoint_every": Field(int, 10, lo=0, hi=10**6, help="outputs between checkpoints (0: none)"),
     "sph.neighbour_skin": Field(float, 0.1, lo=0.0, hi=1.0, help="Verlet skin over kernel support"),
-    "sph.initial_disorder": Field(float, 0.0, lo=0.0, hi=0.5, help="random displacement of the initial lattice, "
-                                  "up to +-value/2 spacings per axis (0: a perfect lattice)"),
+    "sph.initial_disorder": Field(
+        float,
+        0.0,
+        lo=0.0,
+        hi=0.5,
+        help="random displacement of the initial lattice, up to +-value/2 spacings per axis (0: a perfect lattice)",
+    ),
     "sph.seed": Field(int, 1, lo=0, hi=2**31 - 1, help="seed of the initial disorder"),
     "sph.stop_at_rest": Field(bool, True, help="end the collapse once the deposit is at rest (false: run to t_end_s)"),
-    "sph.density_filter_every": Field(int, 0, lo=0, hi=10**6, help="steps between Shepard filters of the "
-                                      "bulk density (0: never)"),
-    "sph.sleep_speed_mps": Field(float, 1e-3, lo=0.0, hi=1.0, help="collapse: particles slower than this (m/s) "
-                                 "for sleep_after_s, with no faster neighbour, sleep (left out of the step) until a "
-                                 "neighbour moves faster (0: never)"),
-    "sph.sleep_after_s": Field(float, 0.01, lo=0.0, lo_open=True, hi=10.0, help="time below sleep_speed_mps "
-                               "before a particle sleeps"),
+    "sph.density_filter_every": Field(
+        int, 0, lo=0, hi=10**6, help="steps between Shepard filters of the bulk density (0: never)"
+    ),
+    "sph.sleep_speed_mps": Field(
+        float,
+        1e-3,
+        lo=0.0,
+        hi=1.0,
+        help="collapse: particles slower than this (m/s) "
+        "for sleep_after_s, with no faster neighbour, sleep (left out of the step) until a "
+        "neighbour moves faster (0: never)",
+    ),
+    "sph.sleep_after_s": Field(
+        float, 0.01, lo=0.0, lo_open=True, hi=10.0, help="time below sleep_speed_mps before a particle sleeps"
+    ),
     "sph.depth_layers": Field(int, 3, lo=1, hi=64, help="dimension 3: particle layers across the channel depth"),
     "sph.settle_damping_per_s": Field(float, 300.0, lo=0.0, hi=1e5, help="velocity relaxation while settling"),
 }
 
 PHYSICS_FIELDS = {
     "physics.kinetic_stress": Field(bool, True, help="add the kinetic-theory collisional stress"),
-    "physics.dimension": Field(int, 2, choices=(2, 3), help="2 = plane strain (side walls as a drag); "
-                               "3 = the channel's depth resolved (front/back walls as boundaries)"),
+    "physics.dimension": Field(
+        int,
+        2,
+        choices=(2, 3),
+        help="2 = plane strain (side walls as a drag); "
+        "3 = the channel's depth resolved (front/back walls as boundaries)",
+    ),
     "physics.gravity_mps2": Field(float, 9.81, lo=0.0, lo_open=True, hi=100.0),
     "physics.initial_packing": Field(float, 0.6, lo=0.3, hi=0.74, help="packing of the lattice bed"),
     "physics.phi_critical": Field(float, 0.523, lo=0.1, hi=0.74),
     "physics.phi_exponent": Field(float, 6.0, lo=0.0, hi=50.0),
     "physics.settle_time_s": Field(float, 0.08, lo=0.0, hi=100.0, help="longest settling stage"),
-    "physics.side_wall_friction": Field(bool, True, help="dimension 2 only: Coulomb drag of the front/back walls "
-                                        "(in 3-D they are boundaries with the wall friction)"),
+    "physics.side_wall_friction": Field(
+        bool,
+        True,
+        help="dimension 2 only: Coulomb drag of the front/back walls "
+        "(in 3-D they are boundaries with the wall friction)",
+    ),
 }
 
 # The DEM cross-check's keys; the DEM engineer adds to this dict.
@@ -91,13 +114,14 @@ SCHEMA = {
 class Scene:
     """A validated scene: ``values`` maps 'section.key' to its value; attribute access by section
     (``scene.sph['spacing_m']``) or by the shortcuts below."""
+
     name: str
     source: str
     values: MappingProxyType
 
     def section(self, name):
         prefix = name + "."
-        return MappingProxyType({k[len(prefix):]: v for k, v in self.values.items() if k.startswith(prefix)})
+        return MappingProxyType({k[len(prefix) :]: v for k, v in self.values.items() if k.startswith(prefix)})
 
     @property
     def sph(self):
@@ -147,8 +171,7 @@ class Scene:
     @property
     def lattice(self):
         """(columns, layers) of the initial particle lattice in the x-z plane."""
-        return (max(1, int(round(self.width_m / self.spacing_m))),
-                max(1, int(round(self.height_m / self.spacing_m))))
+        return (max(1, int(round(self.width_m / self.spacing_m))), max(1, int(round(self.height_m / self.spacing_m))))
 
     def as_dict(self):
         return nest(dict(self.values))
@@ -167,8 +190,7 @@ def scene_path(name_or_path):
         return Path(str(resources.files("hybridgran") / "data" / "scenes" / f"{text}.toml"))
     path = Path(text)
     if not path.is_file():
-        raise InputError(f"scene {text!r}: not a built-in scene ({', '.join(builtin_scenes())}) "
-                         "and no such file")
+        raise InputError(f"scene {text!r}: not a built-in scene ({', '.join(builtin_scenes())}) and no such file")
     return path
 
 
@@ -199,23 +221,31 @@ def check_scene(flat, where):
     spacing = flat["sph.spacing_m"]
     limit = 0.5 * min(width, height)
     if spacing > limit:
-        raise InputError(f"{where}: 'sph.spacing_m' = {spacing!r} is too large for the bed "
-                         f"({width} m x {height} m); must be <= {limit} (two particles across)")
+        raise InputError(
+            f"{where}: 'sph.spacing_m' = {spacing!r} is too large for the bed "
+            f"({width} m x {height} m); must be <= {limit} (two particles across)"
+        )
     if len(set(flat["walls.remove"])) != len(flat["walls.remove"]):
         raise InputError(f"{where}: 'walls.remove' lists a wall twice: {flat['walls.remove']}")
     if flat["walls.remove"] and flat["domain.length_m"] < width:
-        raise InputError(f"{where}: 'domain.length_m' = {flat['domain.length_m']!r} is shorter than the "
-                         f"column; must be >= column.width_m = {width}")
+        raise InputError(
+            f"{where}: 'domain.length_m' = {flat['domain.length_m']!r} is shorter than the "
+            f"column; must be >= column.width_m = {width}"
+        )
     if flat["sph.output_interval_s"] > flat["sph.t_end_s"]:
-        raise InputError(f"{where}: 'sph.output_interval_s' = {flat['sph.output_interval_s']!r} must be "
-                         f"<= sph.t_end_s = {flat['sph.t_end_s']}")
+        raise InputError(
+            f"{where}: 'sph.output_interval_s' = {flat['sph.output_interval_s']!r} must be "
+            f"<= sph.t_end_s = {flat['sph.t_end_s']}"
+        )
     if flat["physics.dimension"] == 3:
         depth, layers = flat["column.depth_m"], flat["sph.depth_layers"]
         support = 2.0 * flat["sph.hfac"] * (spacing * spacing * depth / layers) ** (1.0 / 3.0)
         if support > depth:
-            raise InputError(f"{where}: dimension 3: the kernel support {support:.4g} m (2 hfac x mean spacing) "
-                             f"exceeds the channel depth column.depth_m = {depth}; the front/back mirrors need "
-                             f"support <= depth: use a smaller 'sph.spacing_m' or more 'sph.depth_layers'")
+            raise InputError(
+                f"{where}: dimension 3: the kernel support {support:.4g} m (2 hfac x mean spacing) "
+                f"exceeds the channel depth column.depth_m = {depth}; the front/back mirrors need "
+                f"support <= depth: use a smaller 'sph.spacing_m' or more 'sph.depth_layers'"
+            )
     n = math.ceil(width / spacing) * math.ceil(height / spacing)
     if n > 5_000_000:
         raise InputError(f"{where}: 'sph.spacing_m' = {spacing!r} gives {n} particles; must give <= 5e6")

@@ -3,6 +3,7 @@
 A schema maps ``section.key`` to a :class:`Field` (type, allowed range, default, unit). Unknown keys,
 missing required keys and values out of range raise :class:`InputError` naming the field.
 """
+
 import math
 import tomllib
 from dataclasses import dataclass
@@ -41,8 +42,10 @@ class Field:
             raise InputError(f"{where}: '{name}' = {value!r}; allowed: {list(self.choices)}")
         if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
             op = ">" if self.lo_open else ">="
-            raise InputError(f"{where}: '{name}' = {value!r} out of range; must be {op} {self.lo}"
-                             + (f" and <= {self.hi}" if self.hi is not None else ""))
+            raise InputError(
+                f"{where}: '{name}' = {value!r} out of range; must be {op} {self.lo}"
+                + (f" and <= {self.hi}" if self.hi is not None else "")
+            )
         if self.hi is not None and value > self.hi:
             raise InputError(f"{where}: '{name}' = {value!r} out of range; must be <= {self.hi}")
         return value

@@ -4,15 +4,25 @@ Per state, eqs 1-3 and eqs 4-6 are two 3x3 linear systems for (A1, A2, A3) and (
 periodic shear cell most strain components vanish, so some states are singular or ill-conditioned
 (e.g. where ezz changes sign); those are flagged by their condition number, never fitted raw.
 
-The fit instead matches the stresses the law predicts (bounded linear least squares): with A_k = sum c_ij phi_ij(e, rho), eqs 1-3
-are linear in the c's of A1..A3, and eqs 4-6 (with P taken from the DEM stress) linear in those of
+The fit instead matches the stresses the law predicts (bounded linear least squares): with
+A_k = sum c_ij phi_ij(e, rho), eqs 1-3 are linear in the c's of A1..A3, and eqs 4-6 (with P taken
+from the DEM stress) linear in those of
 A4..A6, so each group is one weighted linear least-squares problem over all states together.
 """
+
 import numpy as np
 from scipy.optimize import lsq_linear
 
-from hybridgran.constitutive.lawfile import (BRANCHES, COEFFICIENTS, FORMAT, N_DENSITY_POWERS, N_STRAIN_SCALES, UNITS,
-                            VERSION, basis)
+from hybridgran.constitutive.lawfile import (
+    BRANCHES,
+    COEFFICIENTS,
+    FORMAT,
+    N_DENSITY_POWERS,
+    N_STRAIN_SCALES,
+    UNITS,
+    VERSION,
+    basis,
+)
 
 ILL_CONDITIONED = 1e6
 RIDGE = 1e-8  # relative Tikhonov term: keeps coefficients the data do not excite (A5, A6) near 0
@@ -25,19 +35,20 @@ NON_NEGATIVE = ("A1", "A2", "A4")
 def normal_matrix(strain):
     """Rows of eqs 1-3: sigma_n = M @ (A1, A2, A3); strain (n, 6) -> (n, 3, 3)."""
     exx, eyy, ezz, gxy, gyz, gzx = strain.T
-    return np.stack([
-        np.stack([exx, eyy + ezz, gxy + gzx], -1),
-        np.stack([eyy, exx + ezz, gxy + gyz], -1),
-        np.stack([ezz, eyy + exx, gzx + gyz], -1)], 1)
+    return np.stack(
+        [
+            np.stack([exx, eyy + ezz, gxy + gzx], -1),
+            np.stack([eyy, exx + ezz, gxy + gyz], -1),
+            np.stack([ezz, eyy + exx, gzx + gyz], -1),
+        ],
+        1,
+    )
 
 
 def shear_matrix(strain):
     """Rows of eqs 4-6: tau / P = M @ (A4, A5, A6); strain (n, 6) -> (n, 3, 3)."""
     exx, eyy, ezz, gxy, gyz, gzx = strain.T
-    return np.stack([
-        np.stack([gxy, gzx, gyz], -1),
-        np.stack([gyz, gxy, gzx], -1),
-        np.stack([gzx, gyz, gxy], -1)], 1)
+    return np.stack([np.stack([gxy, gzx, gyz], -1), np.stack([gyz, gxy, gzx], -1), np.stack([gzx, gyz, gxy], -1)], 1)
 
 
 def solve_states(strain, stress):
@@ -47,8 +58,12 @@ def solve_states(strain, stress):
     p = np.linalg.norm(stress[:, :3], axis=1)
     out = np.full((len(strain), 6), np.nan)
     cond = np.full((len(strain), 2), np.inf)
-    for g, (mat, rhs) in enumerate(((normal_matrix(strain), stress[:, :3]),
-                                    (shear_matrix(strain), stress[:, 3:] / np.where(p > 0, p, np.nan)[:, None]))):
+    for g, (mat, rhs) in enumerate(
+        (
+            (normal_matrix(strain), stress[:, :3]),
+            (shear_matrix(strain), stress[:, 3:] / np.where(p > 0, p, np.nan)[:, None]),
+        )
+    ):
         for i in range(len(strain)):
             m = mat[i]
             if not np.all(np.isfinite(m)) or not np.all(np.isfinite(rhs[i])):
@@ -56,7 +71,7 @@ def solve_states(strain, stress):
             c = np.linalg.cond(m)
             cond[i, g] = c
             if np.isfinite(c) and c < 1e14:
-                out[i, 3 * g:3 * g + 3] = np.linalg.solve(m, rhs[i])
+                out[i, 3 * g : 3 * g + 3] = np.linalg.solve(m, rhs[i])
     return out, cond
 
 
@@ -77,7 +92,7 @@ def _design(strain, rho, cfg, group, p=None):
         phis_by_k = (phis, phis, phis)
     design = np.zeros((n, 3, 3 * nb))
     for k in range(3):
-        design[:, :, k * nb:(k + 1) * nb] = mat[:, :, k:k + 1] * phis_by_k[k].reshape(n, 1, nb)
+        design[:, :, k * nb : (k + 1) * nb] = mat[:, :, k : k + 1] * phis_by_k[k].reshape(n, 1, nb)
     return design.reshape(3 * n, 3 * nb)
 
 
@@ -85,7 +100,7 @@ def fit_group(strain, stress, rho, weight, cfg, group, branch="loading"):
     """Weighted LS for one group (0: A1-A3 from normal stresses, 1: A4-A6 from shear stresses)."""
     p = np.linalg.norm(stress[:, :3], axis=1)
     design = _design(strain, rho, cfg, group, p)
-    target = stress[:, 3 * group:3 * group + 3].reshape(-1)
+    target = stress[:, 3 * group : 3 * group + 3].reshape(-1)
     w = np.repeat(np.sqrt(weight), 3)
     a = design * w[:, None]
     b = target * w
@@ -98,14 +113,15 @@ def fit_group(strain, stress, rho, weight, cfg, group, branch="loading"):
     b_aug = np.concatenate([b, np.zeros(a_s.shape[1])])
     nb = N_STRAIN_SCALES * N_DENSITY_POWERS
     bounded = branch == "loading"
-    lower = np.concatenate([np.full(nb, 0.0 if bounded and COEFFICIENTS[3 * group + k] in NON_NEGATIVE else -np.inf)
-                            for k in range(3)])
+    lower = np.concatenate(
+        [np.full(nb, 0.0 if bounded and COEFFICIENTS[3 * group + k] in NON_NEGATIVE else -np.inf) for k in range(3)]
+    )
     coef = lsq_linear(a_aug, b_aug, bounds=(lower, np.inf), method="bvls").x / scale
     pred = design @ coef
     resid = pred - target
     rms = float(np.sqrt(np.average(resid**2, weights=np.repeat(weight, 3))))
     ref = float(np.sqrt(np.average(target**2, weights=np.repeat(weight, 3)))) or 1.0
-    coefs = [coef[k * nb:(k + 1) * nb].reshape(N_STRAIN_SCALES, N_DENSITY_POWERS) for k in range(3)]
+    coefs = [coef[k * nb : (k + 1) * nb].reshape(N_STRAIN_SCALES, N_DENSITY_POWERS) for k in range(3)]
     return coefs, {"rms_Pa": rms, "relative_rms": rms / ref, "n_states": int(np.count_nonzero(weight > 0))}
 
 
@@ -124,10 +140,13 @@ def strain_config(strain, rho):
 
     rho_lo, rho_hi = float(np.min(rho)), float(np.max(rho))
     normal, shear = span(e_n), span(e_s)
-    return {"normal": normal, "shear": shear,
-            "scales_normal": np.geomspace(normal[0] / 2, normal[1], N_STRAIN_SCALES).tolist(),
-            "scales_shear": np.geomspace(shear[0] / 2, shear[1], N_STRAIN_SCALES).tolist(),
-            "rho_range": [rho_lo, rho_hi]}
+    return {
+        "normal": normal,
+        "shear": shear,
+        "scales_normal": np.geomspace(normal[0] / 2, normal[1], N_STRAIN_SCALES).tolist(),
+        "scales_shear": np.geomspace(shear[0] / 2, shear[1], N_STRAIN_SCALES).tolist(),
+        "rho_range": [rho_lo, rho_hi],
+    }
 
 
 def fit_law(strain, stress, rho, branch, *, weight=None, normal_weight=None, provenance=None, description=""):
@@ -165,15 +184,26 @@ def fit_law(strain, stress, rho, branch, *, weight=None, normal_weight=None, pro
         "format": FORMAT,
         "version": VERSION,
         "description": description,
-        "form": ("A_k(e, rho) = F_k(e, t) / e; t = (clip(rho, rho_lo, rho_hi) - rho_lo)/(rho_hi - rho_lo) with "
-                 "[rho_lo, rho_hi] = valid_range.bulk_density_kgm3; F_k = sum_{i<5} (1 - exp(-e/e_i)) "
-                 "(c[i][0] (1 - t) + c[i][1] t), e_i = strain_scales; e = |(exx,eyy,ezz)| "
-                 "for A1,A2 and |(gxy,gyz,gzx)| for A3..A6; stress and strain compressive positive, engineering shear"),
-        "units": {"A1..A3": "Pa", "A4..A6": "1 (tau = A gamma P)", "c of A1..A3": "Pa",
-                  "c of A4..A6": "1", "strain": "1", "density": "kg/m3"},
+        "form": (
+            "A_k(e, rho) = F_k(e, t) / e; t = (clip(rho, rho_lo, rho_hi) - rho_lo)/(rho_hi - rho_lo) with "
+            "[rho_lo, rho_hi] = valid_range.bulk_density_kgm3; F_k = sum_{i<5} (1 - exp(-e/e_i)) "
+            "(c[i][0] (1 - t) + c[i][1] t), e_i = strain_scales; e = |(exx,eyy,ezz)| "
+            "for A1,A2 and |(gxy,gyz,gzx)| for A3..A6; stress and strain compressive positive, engineering shear"
+        ),
+        "units": {
+            "A1..A3": "Pa",
+            "A4..A6": "1 (tau = A gamma P)",
+            "c of A1..A3": "Pa",
+            "c of A4..A6": "1",
+            "strain": "1",
+            "density": "kg/m3",
+        },
         "strain_scales": {"normal": cfg["scales_normal"], "shear": cfg["scales_shear"]},
-        "valid_range": {"bulk_density_kgm3": cfg["rho_range"], "normal_strain": cfg["normal"],
-                        "shear_strain": cfg["shear"]},
+        "valid_range": {
+            "bulk_density_kgm3": cfg["rho_range"],
+            "normal_strain": cfg["normal"],
+            "shear_strain": cfg["shear"],
+        },
         "branches": branches,
         "fit_residuals": residuals,
         "provenance": provenance or {},

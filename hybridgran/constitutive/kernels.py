@@ -4,6 +4,7 @@ The functional form and sign convention are described in :mod:`hybridgran.consti
 Compiled with :data:`hybridgran.jit.STRICT` (no fast-math): the secant's small-strain limit and
 ``expm1`` must keep IEEE semantics.
 """
+
 import math
 from typing import NamedTuple
 
@@ -19,6 +20,7 @@ class LawArrays(NamedTuple):
     coef: (2 branches, 6, N_STRAIN_SCALES, 2); scales: (2, N_STRAIN_SCALES) strain scales of the
     normal (row 0) and shear (row 1) terms; density clamped to [rho_lo, rho_hi] (the data's range).
     """
+
     coef: np.ndarray
     scales: np.ndarray
     rho_lo: float

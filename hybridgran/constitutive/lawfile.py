@@ -21,8 +21,8 @@ or stress ratio (A4..A6, -) that the term contributes, which is what the fit mat
 raw A's would chase their poles where a strain component changes sign). For A4, F4 is the
 mobilised friction tau/P in simple shear.
 """
+
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
@@ -32,7 +32,7 @@ from hybridgran.io.files import read_json, write_json
 
 FORMAT = "hybridgran-law"
 VERSION = 1
-N_STRAIN_SCALES = 5   # saturating basis functions per coefficient
+N_STRAIN_SCALES = 5  # saturating basis functions per coefficient
 N_DENSITY_POWERS = 2  # weights at the loosest and densest data
 BRANCHES = ("loading", "unloading")
 COEFFICIENTS = ("A1", "A2", "A3", "A4", "A5", "A6")
@@ -46,8 +46,11 @@ def basis(e, rho, scales, rho_lo, rho_hi):
     x = e / scales
     with np.errstate(divide="ignore", invalid="ignore"):
         phi = np.where(x > 1e-12, -np.expm1(-x) / np.where(e > 0, e, 1.0), 1.0 / scales)
-    t = (np.clip(np.asarray(rho, float), rho_lo, rho_hi) - rho_lo) / (rho_hi - rho_lo) if rho_hi > rho_lo else \
-        np.full(len(e), 0.5)
+    t = (
+        (np.clip(np.asarray(rho, float), rho_lo, rho_hi) - rho_lo) / (rho_hi - rho_lo)
+        if rho_hi > rho_lo
+        else np.full(len(e), 0.5)
+    )
     return np.stack([phi * (1 - t[:, None]), phi * t[:, None]], axis=-1)
 
 
@@ -63,8 +66,13 @@ class Law:
             for k, key in enumerate(COEFFICIENTS):
                 coef[b, k] = np.asarray(branch[key]["c"], float)
         scales = np.array([self.data["strain_scales"]["normal"], self.data["strain_scales"]["shear"]], float)
-        (en_lo, en_hi), (es_lo, es_hi) = self.data["valid_range"]["normal_strain"], self.data["valid_range"]["shear_strain"]
-        self.arrays = LawArrays(coef, scales, float(lo), float(hi), float(en_lo), float(en_hi), float(es_lo), float(es_hi))
+        (en_lo, en_hi), (es_lo, es_hi) = (
+            self.data["valid_range"]["normal_strain"],
+            self.data["valid_range"]["shear_strain"],
+        )
+        self.arrays = LawArrays(
+            coef, scales, float(lo), float(hi), float(en_lo), float(en_hi), float(es_lo), float(es_hi)
+        )
 
     @classmethod
     def load(cls, path=None):
@@ -134,10 +142,14 @@ def default_law_path():
 def validate_law(data):
     """Check format, version and shapes; raise InputError naming the field."""
     if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise InputError(f"law file: 'format' must be {FORMAT!r}, got {data.get('format') if isinstance(data, dict) else data!r}")
+        raise InputError(
+            f"law file: 'format' must be {FORMAT!r}, got {data.get('format') if isinstance(data, dict) else data!r}"
+        )
     if data.get("version") != VERSION:
-        raise InputError(f"law file: 'version' is {data.get('version')!r}; this hybridgran reads version {VERSION} "
-                         f"(re-run 'hybridgran calibrate' to write one)")
+        raise InputError(
+            f"law file: 'version' is {data.get('version')!r}; this hybridgran reads version {VERSION} "
+            f"(re-run 'hybridgran calibrate' to write one)"
+        )
     for key in ("branches", "strain_scales", "valid_range"):
         if key not in data:
             raise InputError(f"law file: missing field {key!r}")
@@ -149,8 +161,9 @@ def validate_law(data):
         for key in COEFFICIENTS:
             c = np.asarray(branch.get(key, {}).get("c", []), float)
             if c.shape != (N_STRAIN_SCALES, N_DENSITY_POWERS) or not np.all(np.isfinite(c)):
-                raise InputError(f"law file: branches.{name}.{key}.c must be a finite "
-                                 f"{N_STRAIN_SCALES}x{N_DENSITY_POWERS} array")
+                raise InputError(
+                    f"law file: branches.{name}.{key}.c must be a finite {N_STRAIN_SCALES}x{N_DENSITY_POWERS} array"
+                )
     for key in ("normal", "shear"):
         scales = np.asarray(data["strain_scales"].get(key, []), float)
         if scales.shape != (N_STRAIN_SCALES,) or not np.all(scales > 0):

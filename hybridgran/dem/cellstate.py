@@ -18,6 +18,7 @@ A's of eqs 1-6 come out positive); 6-vectors ordered (xx, yy, zz, xy, yz, zx).
   the cell spans the whole periodic box (its two faces are one plane). For v = L x, G = -L.
 - Strains (eqs 8-9): eps_ii = sum G_ii dt, engineering shear gamma_ij = sum (G_ij + G_ji) dt.
 """
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,7 @@ _PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (2, 0))
 @dataclass(frozen=True, eq=False)
 class Cell:
     """An axis-aligned measurement cell ``[lo, hi)`` in m; lo, hi: (3,) read-only float arrays."""
+
     lo: np.ndarray
     hi: np.ndarray
 
@@ -68,8 +70,10 @@ class Cell:
         box = np.asarray(box, dtype=float)
         tol = 1e-9 * (box[:, 1] - box[:, 0])
         if np.any(self.lo < box[:, 0] - tol) or np.any(self.hi > box[:, 1] + tol):
-            raise InputError(f"cell lo={self.lo.tolist()} hi={self.hi.tolist()} lies outside the box "
-                             f"lo={box[:, 0].tolist()} hi={box[:, 1].tolist()}")
+            raise InputError(
+                f"cell lo={self.lo.tolist()} hi={self.hi.tolist()} lies outside the box "
+                f"lo={box[:, 0].tolist()} hi={box[:, 1].tolist()}"
+            )
 
     def spans_periodic(self, box, periodic):
         """(3,) bool: the cell covers the whole periodic length in that direction."""
@@ -129,8 +133,10 @@ def velocity_gradient(x, v, cell, box, periodic, face_width):
                 dist -= length[j] * np.round(dist / length[j])
             sel = in_extent & (np.abs(dist) < 0.5 * face_width)
             if not sel.any():
-                raise InputError(f"cell face {'xyz'[j]}{side} at {face} m holds no particle centre within "
-                                 f"face_width/2 = {0.5 * face_width:g} m; widen the face width")
+                raise InputError(
+                    f"cell face {'xyz'[j]}{side} at {face} m holds no particle centre within "
+                    f"face_width/2 = {0.5 * face_width:g} m; widen the face width"
+                )
             ubar.append(v[sel].mean(axis=0))
         grad[:, j] = (ubar[0] - ubar[1]) / cell.size[j]
     return grad

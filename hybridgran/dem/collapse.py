@@ -30,6 +30,7 @@ placement, settling with every wall in place, levelling at the column height, se
 of the scene's walls at t = 0, collapse until at rest (kinetic energy below 1e-4 of the potential
 energy released) or ``[dem] t_end_s``. Output times are t = step * dt after the removal.
 """
+
 import math
 import platform
 import re
@@ -56,8 +57,8 @@ from hybridgran.io.dumps import iter_frames
 from hybridgran.io.figures import pyplot
 
 QUICK_GRAIN_DIAMETER_M = 1.5e-3
-QUICK_SCALE = 0.5                   # quick: the scene's column and floor at half size, same depth
-FULL_GRAIN_DIAMETER_M = 1.0e-3      # see workflows/dem_grain_convergence.py
+QUICK_SCALE = 0.5  # quick: the scene's column and floor at half size, same depth
+FULL_GRAIN_DIAMETER_M = 1.0e-3  # see workflows/dem_grain_convergence.py
 PRESETS = {
     "quick": {"dem.grain_diameter_m": QUICK_GRAIN_DIAMETER_M},
     "full": {"dem.grain_diameter_m": FULL_GRAIN_DIAMETER_M},
@@ -65,10 +66,17 @@ PRESETS = {
 PRESET_SCALE = {"quick": QUICK_SCALE, "full": 1.0}
 SCALED_KEYS = ("column.width_m", "column.height_m", "domain.length_m")
 # [dem] keys this module reads, with the defaults hybridgran.config.scene.DEM_FIELDS declares for them
-DEM_DEFAULTS = {"grain_diameter_m": QUICK_GRAIN_DIAMETER_M, "depth_treatment": "walls", "dt_factor": 0.2,
-                "t_end_s": 2.0, "output_interval_s": 0.01, "seed": 4242, "liggghts_rolling": "epsd2"}
+DEM_DEFAULTS = {
+    "grain_diameter_m": QUICK_GRAIN_DIAMETER_M,
+    "depth_treatment": "walls",
+    "dt_factor": 0.2,
+    "t_end_s": 2.0,
+    "output_interval_s": 0.01,
+    "seed": 4242,
+    "liggghts_rolling": "epsd2",
+}
 MAX_GRAINS = 2_000_000
-ASSUMED_PACKING = 0.55              # only to size the run before it starts (the deck's phi_settled)
+ASSUMED_PACKING = 0.55  # only to size the run before it starts (the deck's phi_settled)
 
 
 # ---- inputs -------------------------------------------------------------------------------------
@@ -83,8 +91,8 @@ def resolve_scene(scene, preset="quick", overrides=None):
     if preset not in PRESETS:
         raise InputError(f"preset {preset!r}: unknown; presets: {sorted(PRESETS)}")
     if overrides is not None and not isinstance(overrides, dict):
-        from hybridgran.config.schema import parse_overrides
         from hybridgran.config.scene import SCHEMA
+        from hybridgran.config.schema import parse_overrides
 
         overrides = parse_overrides(list(overrides), SCHEMA)
     overrides = dict(overrides or {})
@@ -114,16 +122,21 @@ def check_buildable(scene, materials):
     depth = scene.depth_m
     periodic = dem_settings(scene)["depth_treatment"] == "periodic"
     if not periodic and d_max >= depth:
-        raise InputError(f"{where}: grain diameter {d} m (largest {d_max:.3g} m) is not smaller than the "
-                         f"depth {depth} m between the front and back walls; use smaller grains "
-                         "(--set dem.grain_diameter_m=...) or a deeper channel")
+        raise InputError(
+            f"{where}: grain diameter {d} m (largest {d_max:.3g} m) is not smaller than the "
+            f"depth {depth} m between the front and back walls; use smaller grains "
+            "(--set dem.grain_diameter_m=...) or a deeper channel"
+        )
     if periodic and depth < 2.0 * d_max:
-        raise InputError(f"{where}: periodic depth {depth} m is less than two of the largest grains "
-                         f"({d_max:.3g} m); use smaller grains or a deeper channel")
+        raise InputError(
+            f"{where}: periodic depth {depth} m is less than two of the largest grains "
+            f"({d_max:.3g} m); use smaller grains or a deeper channel"
+        )
     for name, length in (("column.width_m", scene.width_m), ("column.height_m", scene.height_m)):
         if length < 4.0 * d_max:
-            raise InputError(f"{where}: '{name}' = {length} m is less than four grains of {d_max:.3g} m; "
-                             "use smaller grains")
+            raise InputError(
+                f"{where}: '{name}' = {length} m is less than four grains of {d_max:.3g} m; use smaller grains"
+            )
     n = estimated_grains(scene, materials)
     if n > MAX_GRAINS:
         raise InputError(f"{where}: about {n:,} grains of {d} m; must be <= {MAX_GRAINS:,} (larger grains)")
@@ -132,7 +145,7 @@ def check_buildable(scene, materials):
 def estimated_grains(scene, materials):
     """Grains in the settled column, at the packing the decks assume (the run reports the real count)."""
     d = dem_settings(scene)["grain_diameter_m"]
-    v_grain = math.pi / 6.0 * d ** 3 * (1.0 + 1.5 * materials.size_spread ** 2)
+    v_grain = math.pi / 6.0 * d**3 * (1.0 + 1.5 * materials.size_spread**2)
     return int(round(ASSUMED_PACKING * scene.width_m * scene.height_m * scene.depth_m / v_grain))
 
 
@@ -152,16 +165,29 @@ def deck_variables(scene, materials, engine):
     lo, hi = floor_span(scene)
     removed = set(scene.removed_walls)
     out = {
-        "col_xlo": 0.0, "col_xhi": scene.width_m, "col_h": scene.height_m, "depth": scene.depth_m,
-        "remove_left": int("left" in removed), "remove_right": int("right" in removed),
-        "floor_xlo": lo, "floor_xhi": hi,
+        "col_xlo": 0.0,
+        "col_xhi": scene.width_m,
+        "col_h": scene.height_m,
+        "depth": scene.depth_m,
+        "remove_left": int("left" in removed),
+        "remove_right": int("right" in removed),
+        "floor_xlo": lo,
+        "floor_xhi": hi,
         "periodic_y": int(dem["depth_treatment"] == "periodic"),
         "g": scene.physics["gravity_mps2"],
-        "d": dem["grain_diameter_m"], "spread": materials.size_spread, "rho": materials.density_kgm3,
-        "E": materials.youngs_modulus_Pa, "nu": materials.poisson_ratio, "rest": materials.restitution,
-        "mu": materials.friction, "muw": materials.wall_friction, "mur": materials.rolling_friction,
+        "d": dem["grain_diameter_m"],
+        "spread": materials.size_spread,
+        "rho": materials.density_kgm3,
+        "E": materials.youngs_modulus_Pa,
+        "nu": materials.poisson_ratio,
+        "rest": materials.restitution,
+        "mu": materials.friction,
+        "muw": materials.wall_friction,
+        "mur": materials.rolling_friction,
         "dt": time_step(scene, materials),
-        "t_max": dem["t_end_s"], "output_dt": dem["output_interval_s"], "outdir": ".",
+        "t_max": dem["t_end_s"],
+        "output_dt": dem["output_interval_s"],
+        "outdir": ".",
     }
     if engine == "lammps":
         out["seed"] = dem["seed"]
@@ -174,8 +200,16 @@ def deck_variables(scene, materials, engine):
 
 
 # ---- the run ------------------------------------------------------------------------------------
-def run_crosscheck(engine, scene="one-sided", preset="quick", overrides=None, out_dir="crosscheck",
-                   materials=None, nprocs=1, progress=None):
+def run_crosscheck(
+    engine,
+    scene="one-sided",
+    preset="quick",
+    overrides=None,
+    out_dir="crosscheck",
+    materials=None,
+    nprocs=1,
+    progress=None,
+):
     """Run the DEM collapse of ``scene`` in ``engine`` ('lammps' or 'liggghts') and write the shared
     collapse outputs (summary.json, profiles.csv, VTU series, figures, packing_grid.npz) to
     ``out_dir``; the engine's dumps and log stay in ``out_dir/dem``. Returns the summary dict.
@@ -208,8 +242,14 @@ def run_crosscheck(engine, scene="one-sided", preset="quick", overrides=None, ou
             progress(stage, step * dt)
 
     wall_time = dem_engine.run(deck, variables, run_dir, ranks=int(nprocs), progress=engine_progress)
-    return outputs.finish(wall_time=wall_time, version=dem_engine.version(), preset=preset, nprocs=nprocs,
-                          deck=deck, deck_parameters=engines.deck_parameters(run_dir / dem_engine.log_name))
+    return outputs.finish(
+        wall_time=wall_time,
+        version=dem_engine.version(),
+        preset=preset,
+        nprocs=nprocs,
+        deck=deck,
+        deck_parameters=engines.deck_parameters(run_dir / dem_engine.log_name),
+    )
 
 
 def _frame_step(path):
@@ -259,7 +299,7 @@ class CollapseOutputs:
         self.recorder = None
         self.fed = set()
         self.grids = {}
-        self.last = None            # (t, columns) of the last frame fed
+        self.last = None  # (t, columns) of the last frame fed
 
     def poll(self, finished=False):
         """Feed the collapse dumps the engine has closed (all of them when ``finished``): a dump is
@@ -284,8 +324,9 @@ class CollapseOutputs:
         h0 = measured_initial_height(geometry, self.settled)
         self.geometry = CollapseGeometry.for_box(self.scene.removed_walls, self.scene.width_m, h0, self.d)
         output = self.scene.output
-        self.recorder = CollapseRecorder(self.out_dir, self.geometry, engine=self.engine, vtu=output["vtu"],
-                                         figures=output["figures"])
+        self.recorder = CollapseRecorder(
+            self.out_dir, self.geometry, engine=self.engine, vtu=output["vtu"], figures=output["figures"]
+        )
         self.cell, self.kernel = GRID_CELL_DIAMETERS * self.d, GRID_KERNEL_DIAMETERS * self.d
         self.z_max = float(np.max(self.settled["z"] + self.settled["radius"])) + 4.0 * self.kernel
         if output["figures"]:
@@ -296,13 +337,15 @@ class CollapseOutputs:
         if len(cols["id"]) != n0:
             raise EngineError(f"{self.run_dir}: {len(cols['id'])} grains at t = {t:.4g} s, {n0} after settling")
         lo, hi = floor_span(self.scene)
-        self.xc, self.zc, phi = packing_grid(cols["x"], cols["z"], cols["radius"], self.scene.depth_m, (lo, hi),
-                                             self.cell, self.kernel, self.z_max)
+        self.xc, self.zc, phi = packing_grid(
+            cols["x"], cols["z"], cols["radius"], self.scene.depth_m, (lo, hi), self.cell, self.kernel, self.z_max
+        )
         packing = sample_grid(self.xc, self.zc, phi, cols["x"], cols["z"])
         positions = np.column_stack([cols["x"], cols["y"], cols["z"]])
         velocity = np.column_stack([cols["vx"], cols["vy"], cols["vz"]])
-        self.recorder.add_frame(t, positions, cols["radius"], velocity=velocity, packing=packing,
-                                point_data={"radius": cols["radius"]})
+        self.recorder.add_frame(
+            t, positions, cols["radius"], velocity=velocity, packing=packing, point_data={"radius": cols["radius"]}
+        )
         self.grids[t] = phi
         self.last = (t, cols)
 
@@ -352,10 +395,18 @@ class CollapseOutputs:
             "materials": {**materials.as_dict(), "dem_grain_diameter_m": d},
             "deck": str(deck),
             "deck_parameters": deck_parameters,
-            "versions": {self.engine: version, "hybridgran": __version__, "python": platform.python_version(),
-                         "numpy": np.__version__},
-            "packing_grid": {"file": "packing_grid.npz", "cell_m": self.cell, "kernel_sigma_m": self.kernel,
-                             "colour_range": list(PACKING_RANGE)},
+            "versions": {
+                self.engine: version,
+                "hybridgran": __version__,
+                "python": platform.python_version(),
+                "numpy": np.__version__,
+            },
+            "packing_grid": {
+                "file": "packing_grid.npz",
+                "cell_m": self.cell,
+                "kernel_sigma_m": self.kernel,
+                "colour_range": list(PACKING_RANGE),
+            },
             "dumps": "dem/dump.collapse.<step>.txt (t = step * dt_s), dem/dump.settled.txt, dem/dump.final.txt",
         }
         pick = write_grids(self.out_dir, recorder, self.grids, self.xc, self.zc)
@@ -363,5 +414,3 @@ class CollapseOutputs:
         if scene.output["figures"]:
             jobs.append(lambda: plot_grids(self.out_dir, self.grids, pick, self.xc, self.zc, summary))
         return recorder.finish(summary, extra_figures=jobs)
-
-

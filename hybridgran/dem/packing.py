@@ -1,6 +1,7 @@
 """The coarse-grained packing fraction of the DEM collapse: the depth-averaged grid of each frame
 (:func:`packing_grid`), its value at the grains (:func:`sample_grid`), and the grids written to
 packing_grid.npz and packing_grid.png."""
+
 import functools
 from pathlib import Path
 
@@ -10,8 +11,8 @@ from hybridgran.column.output import PACKING_COLORMAP, PACKING_RANGE
 from hybridgran.io.figures import save_png, stacked_panels
 from hybridgran.io.files import atomic_path
 
-GRID_CELL_DIAMETERS = 0.5           # packing grid spacing, grain diameters
-GRID_KERNEL_DIAMETERS = 1.0         # Gaussian coarse-graining width (standard deviation), diameters
+GRID_CELL_DIAMETERS = 0.5  # packing grid spacing, grain diameters
+GRID_KERNEL_DIAMETERS = 1.0  # Gaussian coarse-graining width (standard deviation), diameters
 
 
 def packing_grid(x, z, radius, depth_m, x_range, cell_m, kernel_m, z_max=None):
@@ -27,7 +28,7 @@ def packing_grid(x, z, radius, depth_m, x_range, cell_m, kernel_m, z_max=None):
     z_max = z_max or top + 4.0 * kernel_m
     x_edges = np.arange(x_range[0], x_range[1] + cell_m, cell_m)
     z_edges = np.arange(0.0, z_max + cell_m, cell_m)
-    volume = 4.0 / 3.0 * np.pi * radius ** 3
+    volume = 4.0 / 3.0 * np.pi * radius**3
     binned, _, _ = np.histogram2d(x, z, bins=[x_edges, z_edges], weights=volume)
     raw = binned / (cell_m * cell_m * depth_m)
     sigma = kernel_m / cell_m
@@ -55,8 +56,9 @@ def sample_grid(xc, zc, phi, x, z):
 def write_grids(out_dir, recorder, grids, xc, zc):
     """packing_grid.npz: the coarse-grained maps at the map times and the last; returns their times."""
     times = sorted(grids)
-    pick = sorted({min(times, key=lambda t: abs(t - m)) for m in recorder.map_times_s if m <= times[-1] * 1.5}
-                  | {times[-1]})
+    pick = sorted(
+        {min(times, key=lambda t: abs(t - m)) for m in recorder.map_times_s if m <= times[-1] * 1.5} | {times[-1]}
+    )
     arrays = {"x_m": xc, "z_m": zc, "times_s": np.array(pick)}
     arrays.update({f"phi_{i}": grids[t] for i, t in enumerate(pick)})
     with atomic_path(Path(out_dir) / "packing_grid.npz") as tmp, open(tmp, "wb") as fh:
@@ -68,10 +70,20 @@ def plot_grids(out_dir, grids, pick, xc, zc, summary):
     """packing_grid.png: the maps of packing_grid.npz; returns its path."""
     fig, axes, cax = stacked_panels(len(pick), (xc[-1] - xc[0]) / max(zc[-1], 1e-12))
     for ax, t in zip(axes, pick):
-        im = ax.imshow(grids[t].T, origin="lower", extent=(xc[0], xc[-1], zc[0], zc[-1]),
-                       cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0], vmax=PACKING_RANGE[1], aspect="equal")
-        ax.set_title(f"{summary['engine']}  t = {t:.3f} s  ({summary['n_particles']} grains of "
-                     f"{summary['grain_diameter_m'] * 1e3:.2g} mm)", fontsize=8)
+        im = ax.imshow(
+            grids[t].T,
+            origin="lower",
+            extent=(xc[0], xc[-1], zc[0], zc[-1]),
+            cmap=PACKING_COLORMAP,
+            vmin=PACKING_RANGE[0],
+            vmax=PACKING_RANGE[1],
+            aspect="equal",
+        )
+        ax.set_title(
+            f"{summary['engine']}  t = {t:.3f} s  ({summary['n_particles']} grains of "
+            f"{summary['grain_diameter_m'] * 1e3:.2g} mm)",
+            fontsize=8,
+        )
         ax.set_ylabel("z (m)")
         ax.set_ylim(0, zc[-1])
     axes[-1].set_xlabel("x (m)")

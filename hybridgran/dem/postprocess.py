@@ -6,24 +6,32 @@ ordered xx, yy, zz, xy, yz, zx; stresses are the symmetric part of eq 7) and ``s
 Time per frame: the dump's ``ITEM: TIME`` (``dump_modify time yes``) when present, else
 timestep x ``dt``.
 """
-import argparse
+
 from itertools import zip_longest
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from hybridgran.dem.cellstate import COMPONENTS, Cell, StrainIntegrator, cell_state
-from hybridgran.io.console import progress_wanted
-from hybridgran.io.dumps import iter_frames, parse_map_items, split_mapping
+from hybridgran.dem.cellstate import COMPONENTS, StrainIntegrator, cell_state
 from hybridgran.errors import InputError
+from hybridgran.io.dumps import iter_frames, split_mapping
 from hybridgran.io.files import write_csv, write_json
 
 STRAIN_COLUMNS = ("exx", "eyy", "ezz", "gxy", "gyz", "gzx")
 STRESS_COLUMNS = tuple(f"s{c}_Pa" for c in COMPONENTS)
 KINETIC_COLUMNS = tuple(f"s{c}_kin_Pa" for c in COMPONENTS)
-COLUMNS = ("timestep", "time_s", *STRAIN_COLUMNS, *STRESS_COLUMNS, *KINETIC_COLUMNS,
-           "bulk_density_kgm3", "packing_fraction", "n_particles", "n_contacts")
+COLUMNS = (
+    "timestep",
+    "time_s",
+    *STRAIN_COLUMNS,
+    *STRESS_COLUMNS,
+    *KINETIC_COLUMNS,
+    "bulk_density_kgm3",
+    "packing_fraction",
+    "n_particles",
+    "n_contacts",
+)
 
 
 def _paired(atom_frames, contact_frames, atoms_path, contacts_path):
@@ -33,8 +41,9 @@ def _paired(atom_frames, contact_frames, atoms_path, contacts_path):
             longer, step = (contacts_path, c.timestep) if a is None else (atoms_path, a.timestep)
             raise InputError(f"{longer} has a frame at timestep {step} that the other dump lacks")
         if a.timestep != c.timestep:
-            raise InputError(f"frames do not match: {atoms_path} timestep {a.timestep}, "
-                             f"{contacts_path} timestep {c.timestep}")
+            raise InputError(
+                f"frames do not match: {atoms_path} timestep {a.timestep}, {contacts_path} timestep {c.timestep}"
+            )
         yield a, c
 
 
@@ -44,13 +53,13 @@ def _frame_time(atoms_frame, contacts_frame, dt, atoms_path):
         if frame.time is not None:
             return frame.time, "dump ITEM: TIME"
     if dt is None:
-        raise InputError(f"{atoms_path}: the dumps carry no ITEM: TIME (dump_modify time yes); "
-                         f"give the time step with --dt SECONDS")
+        raise InputError(
+            f"{atoms_path}: the dumps carry no ITEM: TIME (dump_modify time yes); give the time step with --dt SECONDS"
+        )
     return atoms_frame.timestep * dt, "timestep x dt"
 
 
-def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, face_width=None, dt=None,
-                      progress=True):
+def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, face_width=None, dt=None, progress=True):
     """Write ``cell_states.csv`` and ``summary.json`` for ``cell`` (:class:`Cell`); return the summary.
 
     mapping: {role: column name} for either dump (see :mod:`hybridgran.io.dumps`); face_width: slab
@@ -63,8 +72,12 @@ def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, fa
     if face_width is not None and not face_width > 0:
         raise InputError(f"--face-width must be > 0 m, got {face_width}")
     maps = split_mapping(mapping)
-    frames = _paired(iter_frames(atoms_path, "atoms", maps["atoms"]),
-                     iter_frames(contacts_path, "contacts", maps["contacts"]), atoms_path, contacts_path)
+    frames = _paired(
+        iter_frames(atoms_path, "atoms", maps["atoms"]),
+        iter_frames(contacts_path, "contacts", maps["contacts"]),
+        atoms_path,
+        contacts_path,
+    )
     rows = {name: [] for name in COLUMNS}
     integrator = StrainIntegrator()
     for atoms, contacts in tqdm(frames, desc="postprocess", unit="frame", disable=not progress):
@@ -76,8 +89,17 @@ def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, fa
             eps6 = integrator.add(time_s, state["grad"])
         except InputError as exc:
             raise InputError(f"{atoms_path} + {contacts_path}, timestep {atoms.timestep}: {exc}") from None
-        values = [atoms.timestep, time_s, *eps6, *state["stress6"], *state["stress6_kin"],
-                  state["bulk_density"], state["packing_fraction"], state["n_particles"], state["n_contacts"]]
+        values = [
+            atoms.timestep,
+            time_s,
+            *eps6,
+            *state["stress6"],
+            *state["stress6_kin"],
+            state["bulk_density"],
+            state["packing_fraction"],
+            state["n_particles"],
+            state["n_contacts"],
+        ]
         for name, value in zip(COLUMNS, values):
             rows[name].append(value)
     if not rows["timestep"]:
@@ -89,15 +111,19 @@ def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, fa
         "atoms_dump": str(atoms_path),
         "contacts_dump": str(contacts_path),
         "mapping": dict(mapping or {}),
-        "cell_lo_m": cell.lo, "cell_hi_m": cell.hi, "cell_volume_m3": cell.volume,
+        "cell_lo_m": cell.lo,
+        "cell_hi_m": cell.hi,
+        "cell_volume_m3": cell.volume,
         "face_width_m": face_width,
-        "time_source": time_source, "dt_s": dt,
+        "time_source": time_source,
+        "dt_s": dt,
         "n_frames": len(rows["timestep"]),
-        "first_timestep": rows["timestep"][0], "last_timestep": rows["timestep"][-1],
+        "first_timestep": rows["timestep"][0],
+        "last_timestep": rows["timestep"][-1],
         "final_strain": {name: rows[name][-1] for name in STRAIN_COLUMNS},
         "final_stress_Pa": {name: rows[name][-1] for name in STRESS_COLUMNS},
         "conventions": "SI; stress and strain compressive positive; stress = symmetric part of eq 7 "
-                       "(contacts weighted by (in_cell(1)+in_cell(2))/2); gamma = engineering shear",
+        "(contacts weighted by (in_cell(1)+in_cell(2))/2); gamma = engineering shear",
         "outputs": ["cell_states.csv"],
     }
     write_json(out_dir / "summary.json", summary)

@@ -12,6 +12,7 @@ Protocol (paper section 2.1, our choices documented in the README):
 Strain is measured from the first dumped state (the settled bed) and the stress fitted is
 sigma - sigma0 with sigma0 the geostatic stress of that state, both in the measurement cell.
 """
+
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -34,26 +35,49 @@ SHEAR_PATH_NORMAL_WEIGHT = 0.05
 @dataclass(frozen=True)
 class ShearPreset:
     """Sizes and rates of one shear-cell protocol (SI)."""
+
     name: str
-    natoms: int          # grains placed before removal
-    nx: int              # periodic box length in x, grain diameters
-    ny: int              # periodic box length in y, grain diameters
+    natoms: int  # grains placed before removal
+    nx: int  # periodic box length in x, grain diameters
+    ny: int  # periodic box length in y, grain diameters
     velocity_mps: float  # Vs of the top plate
-    gamma: float         # nominal shear strain of loading (and of unloading)
-    sigma_n_Pa: float    # normal stress on the top plate
-    nstates: int         # states dumped per shear stage
-    dt_factor: float     # time step / Rayleigh time
-    cell_height_d: float # measurement cell height, grain diameters (full periodic x, y extent)
-    tcomp_s: float       # compression stage duration
+    gamma: float  # nominal shear strain of loading (and of unloading)
+    sigma_n_Pa: float  # normal stress on the top plate
+    nstates: int  # states dumped per shear stage
+    dt_factor: float  # time step / Rayleigh time
+    cell_height_d: float  # measurement cell height, grain diameters (full periodic x, y extent)
+    tcomp_s: float  # compression stage duration
 
 
 PRESETS = {
     # CI-sized: 10 mm/s keeps the inertial number ~1e-3 (quasi-static).
-    "quick": ShearPreset(name="quick", natoms=1500, nx=12, ny=8, velocity_mps=0.01, gamma=0.15, sigma_n_Pa=500.0,
-                         nstates=40, dt_factor=0.2, cell_height_d=4.0, tcomp_s=0.01),
+    "quick": ShearPreset(
+        name="quick",
+        natoms=1500,
+        nx=12,
+        ny=8,
+        velocity_mps=0.01,
+        gamma=0.15,
+        sigma_n_Pa=500.0,
+        nstates=40,
+        dt_factor=0.2,
+        cell_height_d=4.0,
+        tcomp_s=0.01,
+    ),
     # the paper's protocol: Vs = 1 mm/s in the same cell as "quick", to a larger strain and back.
-    "paper": ShearPreset(name="paper", natoms=1500, nx=12, ny=8, velocity_mps=0.001, gamma=0.2, sigma_n_Pa=500.0,
-                         nstates=60, dt_factor=0.2, cell_height_d=4.0, tcomp_s=0.02),
+    "paper": ShearPreset(
+        name="paper",
+        natoms=1500,
+        nx=12,
+        ny=8,
+        velocity_mps=0.001,
+        gamma=0.2,
+        sigma_n_Pa=500.0,
+        nstates=60,
+        dt_factor=0.2,
+        cell_height_d=4.0,
+        tcomp_s=0.02,
+    ),
 }
 
 
@@ -63,23 +87,50 @@ def inertial_number(velocity_mps, gap_m, diameter_m, pressure_Pa, density_kgm3):
 
 
 def _material_vars(materials):
-    return {"d": materials.diameter_m, "rho": materials.density_kgm3, "E": materials.youngs_modulus_Pa,
-            "nu": materials.poisson_ratio, "rest": materials.restitution, "mu": materials.friction,
-            "mur": materials.rolling_friction}
+    return {
+        "d": materials.diameter_m,
+        "rho": materials.density_kgm3,
+        "E": materials.youngs_modulus_Pa,
+        "nu": materials.poisson_ratio,
+        "rest": materials.restitution,
+        "mu": materials.friction,
+        "mur": materials.rolling_friction,
+    }
 
 
 def settle_bed(preset, materials, seed, out_dir, nprocs=1, progress=None):
-    variables = dict(_material_vars(materials), spread=materials.size_spread, nx=preset.nx, ny=preset.ny,
-                     natoms=preset.natoms, seed=seed, dtfac=preset.dt_factor, inputs=engines.DECK_DIR, outdir=".")
+    variables = dict(
+        _material_vars(materials),
+        spread=materials.size_spread,
+        nx=preset.nx,
+        ny=preset.ny,
+        natoms=preset.natoms,
+        seed=seed,
+        dtfac=preset.dt_factor,
+        inputs=engines.DECK_DIR,
+        outdir=".",
+    )
     deck = engines.deck_path("shear_settle.in")
     return _run_once(deck, variables, out_dir, out_dir / "settled.data", nprocs, progress)
 
 
 def shear_packing(preset, materials, seed, removal, settled_data, out_dir, nprocs=1, progress=None):
-    variables = dict(_material_vars(materials), seed=seed, remove=removal, sigmaN=preset.sigma_n_Pa,
-                     Vs=preset.velocity_mps, gamma=preset.gamma, ungamma=preset.gamma, tcomp=preset.tcomp_s,
-                     dtfac=preset.dt_factor, nstates=preset.nstates, ncomp=max(10, preset.nstates // 3),
-                     inputs=engines.DECK_DIR, datafile=Path(settled_data).resolve(), outdir=".")
+    variables = dict(
+        _material_vars(materials),
+        seed=seed,
+        remove=removal,
+        sigmaN=preset.sigma_n_Pa,
+        Vs=preset.velocity_mps,
+        gamma=preset.gamma,
+        ungamma=preset.gamma,
+        tcomp=preset.tcomp_s,
+        dtfac=preset.dt_factor,
+        nstates=preset.nstates,
+        ncomp=max(10, preset.nstates // 3),
+        inputs=engines.DECK_DIR,
+        datafile=Path(settled_data).resolve(),
+        outdir=".",
+    )
     deck = engines.deck_path("shear_cell.in")
     return _run_once(deck, variables, out_dir, out_dir / "geometry.txt", nprocs, progress)
 
@@ -93,7 +144,11 @@ def _run_once(deck, variables, out_dir, product, nprocs, progress):
     from hybridgran.io.files import read_json
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    record = {"deck": str(deck), "deck_text": Path(deck).read_text(), "variables": {k: str(v) for k, v in variables.items()}}
+    record = {
+        "deck": str(deck),
+        "deck_text": Path(deck).read_text(),
+        "variables": {k: str(v) for k, v in variables.items()},
+    }
     done = out_dir / "run.json"
     if product.exists() and done.exists() and read_json(done).get("inputs") == record:
         if product.suffix != ".txt" or "end" in engines.read_status(product):
@@ -122,8 +177,9 @@ def states_of_packing(name, run_dir, preset, materials):
 
     geometry = engines.read_status(run_dir / "geometry.txt")  # dt, Lx, Ly, zb, zt, gap, stage start steps
     cell = measurement_cell(geometry, preset, materials)
-    postprocess_dumps(run_dir / "atoms.dump", run_dir / "contacts.dump", cell, run_dir / "post",
-                      dt=geometry["dt"], progress=False)
+    postprocess_dumps(
+        run_dir / "atoms.dump", run_dir / "contacts.dump", cell, run_dir / "post", dt=geometry["dt"], progress=False
+    )
     cs = read_csv(run_dir / "post" / "cell_states.csv")
     step = cs["timestep"]
     strain = np.column_stack([cs[c] for c in STRAIN_COLUMNS])
@@ -131,18 +187,30 @@ def states_of_packing(name, run_dir, preset, materials):
     sigma0 = stress_total[0]
     stress = stress_total - sigma0
     branch = np.where(step >= geometry["unloading"], "unloading", "loading")
-    stage = np.where(step >= geometry["unloading"], "unloading",
-                     np.where(step >= geometry["loading"], "shear", "compression"))
+    stage = np.where(
+        step >= geometry["unloading"], "unloading", np.where(step >= geometry["loading"], "shear", "compression")
+    )
     t_load = (step - geometry["loading"]) * geometry["dt"]
     t_unload = (step - geometry["unloading"]) * geometry["dt"]
     v = preset.velocity_mps
-    shear_disp = np.where(stage == "compression", 0.0,
-                          np.where(stage == "shear", v * t_load, v * (geometry["unloading"] - geometry["loading"])
-                                   * geometry["dt"] - v * t_unload))
+    shear_disp = np.where(
+        stage == "compression",
+        0.0,
+        np.where(
+            stage == "shear",
+            v * t_load,
+            v * (geometry["unloading"] - geometry["loading"]) * geometry["dt"] - v * t_unload,
+        ),
+    )
     a, cond = solve_states(strain, stress)
     n = len(step)
-    rows = {"packing": np.full(n, name), "branch": branch, "stage": stage,
-            "time_s": (step - step[0]) * geometry["dt"], "shear_disp_m": shear_disp}
+    rows = {
+        "packing": np.full(n, name),
+        "branch": branch,
+        "stage": stage,
+        "time_s": (step - step[0]) * geometry["dt"],
+        "shear_disp_m": shear_disp,
+    }
     rows.update({c: cs[c] for c in STRAIN_COLUMNS})
     rows.update({c: stress[:, i] for i, c in enumerate(STRESS_COLUMNS)})
     rows.update({"s0" + c[1:]: np.full(n, sigma0[i]) for i, c in enumerate(STRESS_COLUMNS)})
@@ -170,16 +238,25 @@ def _bar(desc, position):
     return bar, update
 
 
-def calibrate(preset="quick", packings=tuple(PACKINGS), out_dir="calibration", materials=None, seed=12345,
-              jobs=2, nprocs=1, progress=True, overrides=None):
+def calibrate(
+    preset="quick",
+    packings=tuple(PACKINGS),
+    out_dir="calibration",
+    materials=None,
+    seed=12345,
+    jobs=2,
+    nprocs=1,
+    progress=True,
+    overrides=None,
+):
     """Run the shear cell for each packing, solve the A's at every state, fit and write the law.
 
     Writes out_dir/states.csv, law.json, summary.json and figures; returns the summary dict.
     """
     from hybridgran import __version__
-    from hybridgran.constitutive.lawfile import Law
-    from hybridgran.constitutive.fit import ILL_CONDITIONED, fit_law
     from hybridgran.config.materials import load_materials
+    from hybridgran.constitutive.fit import ILL_CONDITIONED, fit_law
+    from hybridgran.constitutive.lawfile import Law
 
     if preset not in PRESETS:
         raise InputError(f"--preset {preset!r}: allowed {sorted(PRESETS)}")
@@ -201,15 +278,22 @@ def calibrate(preset="quick", packings=tuple(PACKINGS), out_dir="calibration", m
             if bar is not None:
                 bar.close()
 
-    lammps_time = run_with_bar(lambda progress: settle_bed(cfg, materials, seed, out_dir / "settle", nprocs,
-                                                                 progress=progress),
-                               "settling bed", 0)
+    lammps_time = run_with_bar(
+        lambda progress: settle_bed(cfg, materials, seed, out_dir / "settle", nprocs, progress=progress),
+        "settling bed",
+        0,
+    )
     settled = out_dir / "settle" / "settled.data"
 
     def one(item):
         i, name = item
-        return run_with_bar(lambda progress: shear_packing(cfg, materials, seed + 1 + i, PACKINGS[name], settled,
-                                                             out_dir / name, nprocs, progress=progress), f"shear {name}", i)
+        return run_with_bar(
+            lambda progress: shear_packing(
+                cfg, materials, seed + 1 + i, PACKINGS[name], settled, out_dir / name, nprocs, progress=progress
+            ),
+            f"shear {name}",
+            i,
+        )
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         lammps_time += sum(pool.map(one, enumerate(packings)))
@@ -226,26 +310,44 @@ def calibrate(preset="quick", packings=tuple(PACKINGS), out_dir="calibration", m
     # A1, A2 from the oedometric compression path; at constant sigmaN the shear path's normal stresses
     # are set by the load, not by eqs 1-3, so they only inform A3 (they are down-weighted, not dropped)
     normal_weight = weight * np.where(states["stage"] == "compression", 1.0, SHEAR_PATH_NORMAL_WEIGHT)
-    provenance = {"hybridgran_version": __version__, "lammps_version": lammps.version(), "preset": asdict(cfg),
-                  "packings": list(packings), "seed": seed, "materials": materials.as_dict(),
-                  "stress_reference": "sigma - sigma0, sigma0 = cell stress of the settled state (state 0)",
-                  "strain_reference": "integrated from the settled state (state 0)",
-                  "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    law_data = fit_law(strain, stress, states["bulk_density_kgm3"], states["branch"], weight=weight,
-                       normal_weight=normal_weight,
-                       provenance=provenance,
-                       description=f"A1..A6 fitted to the DEM shear cell, preset {preset}")
+    provenance = {
+        "hybridgran_version": __version__,
+        "lammps_version": lammps.version(),
+        "preset": asdict(cfg),
+        "packings": list(packings),
+        "seed": seed,
+        "materials": materials.as_dict(),
+        "stress_reference": "sigma - sigma0, sigma0 = cell stress of the settled state (state 0)",
+        "strain_reference": "integrated from the settled state (state 0)",
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    law_data = fit_law(
+        strain,
+        stress,
+        states["bulk_density_kgm3"],
+        states["branch"],
+        weight=weight,
+        normal_weight=normal_weight,
+        provenance=provenance,
+        description=f"A1..A6 fitted to the DEM shear cell, preset {preset}",
+    )
     law = Law(law_data)
     law.save(out_dir / "law.json")
     write_csv(out_dir / "states.csv", states)
     n_ill = int(np.count_nonzero((states["cond_normal"] > ILL_CONDITIONED) | (states["cond_shear"] > ILL_CONDITIONED)))
     summary = {
-        "preset": preset, "packings": per_packing, "n_states": len(states["time_s"]),
-        "n_ill_conditioned_states": n_ill, "ill_conditioned_threshold": ILL_CONDITIONED,
+        "preset": preset,
+        "packings": per_packing,
+        "n_states": len(states["time_s"]),
+        "n_ill_conditioned_states": n_ill,
+        "ill_conditioned_threshold": ILL_CONDITIONED,
         "n_particles": {k: v["n_particles"] for k, v in per_packing.items()},
-        "wall_time_s": time.perf_counter() - start, "lammps_time_s": lammps_time,
-        "fit_residuals": law_data["fit_residuals"], "law": str(out_dir / "law.json"),
-        "materials": materials.as_dict(), "lammps_version": lammps.version(),
+        "wall_time_s": time.perf_counter() - start,
+        "lammps_time_s": lammps_time,
+        "fit_residuals": law_data["fit_residuals"],
+        "law": str(out_dir / "law.json"),
+        "materials": materials.as_dict(),
+        "lammps_version": lammps.version(),
     }
     from hybridgran.io.figures import plot_calibration
 
@@ -266,8 +368,9 @@ def _packing_summary(rows, geometry, stress_total, cfg, materials):
         "bulk_density_initial_kgm3": float(rows["bulk_density_kgm3"][0]),
         "n_particles": int(geometry["natoms"]),
         "gap_m": geometry["gap"],
-        "inertial_number": inertial_number(cfg.velocity_mps, geometry["gap"], materials.diameter_m,
-                                           cfg.sigma_n_Pa, materials.density_kgm3),
+        "inertial_number": inertial_number(
+            cfg.velocity_mps, geometry["gap"], materials.diameter_m, cfg.sigma_n_Pa, materials.density_kgm3
+        ),
         "steady_tau_over_P": float(np.mean(tau_over_p)),
         "steady_friction_tau_over_szz": float(np.mean(friction)),
     }

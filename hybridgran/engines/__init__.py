@@ -6,6 +6,7 @@
 Decks in ``lammps_inputs/`` (installed as ``hybridgran/engines/decks``) are the single source of the
 physics; Python only substitutes ``-var`` values. Nothing here imports LAMMPS at module import time.
 """
+
 import importlib
 from pathlib import Path
 

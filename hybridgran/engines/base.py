@@ -1,6 +1,7 @@
 """What every engine shares: the command line ``exe -in deck -log log -var k v ...`` (under the
 engine's own mpirun for several ranks), the run that follows the log's thermo steps, and the
 deck's ERROR line when it fails."""
+
 import os
 import re
 import subprocess
@@ -13,12 +14,13 @@ from hybridgran.errors import EngineError
 class Engine:
     """An engine executable fed a deck with ``-var`` substitutions. Subclasses set the names and say
     where the executable and the MPI launcher are."""
-    name = ""           # as in hybridgran.engines.ENGINES
-    label = ""          # as in messages
-    deck_name = ""      # the collapse deck, in hybridgran.engines.DECK_DIR
-    log_name = ""       # the log the engine writes in the run directory
-    options = ()        # further command-line options
-    missing = ""        # the EngineError message when the engine is not installed
+
+    name = ""  # as in hybridgran.engines.ENGINES
+    label = ""  # as in messages
+    deck_name = ""  # the collapse deck, in hybridgran.engines.DECK_DIR
+    log_name = ""  # the log the engine writes in the run directory
+    options = ()  # further command-line options
+    missing = ""  # the EngineError message when the engine is not installed
 
     def executable(self):
         """Path of the executable, or None."""

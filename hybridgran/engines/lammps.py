@@ -2,6 +2,7 @@
 optionally under the wheel's own mpich ``mpirun`` (:data:`ENGINE`); and the in-process module for
 tests and probes (:func:`open_lammps`).
 """
+
 import ctypes
 import importlib.metadata
 import shutil

@@ -33,6 +33,7 @@ twisting resistance. LIGGGHTS 3.8 has no ``fix halt`` or ``fix balance``: the de
 settled / at-rest criteria in chunks and keeps a static decomposition, and its random-number seeds
 must be distinct primes above 10000 (:func:`prime_seeds`).
 """
+
 import os
 import shutil
 import subprocess
@@ -43,14 +44,16 @@ from pathlib import Path
 from hybridgran.engines.base import Engine
 from hybridgran.errors import EngineError
 
-LIGGGHTS_ENV = "HYBRIDGRAN_LIGGGHTS"          # path of another liggghts executable
-OPENMPI_MPIRUN = "/usr/bin/mpirun"            # Debian's OpenMPI launcher, which liggghts is built with
+LIGGGHTS_ENV = "HYBRIDGRAN_LIGGGHTS"  # path of another liggghts executable
+OPENMPI_MPIRUN = "/usr/bin/mpirun"  # Debian's OpenMPI launcher, which liggghts is built with
 
 
 class Liggghts(Engine):
     name, label, deck_name, log_name = "liggghts", "LIGGGHTS", "collapse.liggghts.in", "log.liggghts"
-    missing = ("LIGGGHTS executable 'liggghts' not found (looked at $HYBRIDGRAN_LIGGGHTS, PATH and "
-               "/usr/bin/liggghts): install it with 'apt-get install liggghts' or set HYBRIDGRAN_LIGGGHTS")
+    missing = (
+        "LIGGGHTS executable 'liggghts' not found (looked at $HYBRIDGRAN_LIGGGHTS, PATH and "
+        "/usr/bin/liggghts): install it with 'apt-get install liggghts' or set HYBRIDGRAN_LIGGGHTS"
+    )
 
     def executable(self):
         """$HYBRIDGRAN_LIGGGHTS, then ``liggghts`` on PATH, then /usr/bin/liggghts (None if none is)."""
@@ -67,8 +70,10 @@ class Liggghts(Engine):
 
     def launcher(self, ranks):
         if not Path(OPENMPI_MPIRUN).is_file():
-            raise EngineError(f"{OPENMPI_MPIRUN} (OpenMPI, which liggghts is built with) not found: "
-                              "apt-get install openmpi-bin, or run with --np 1")
+            raise EngineError(
+                f"{OPENMPI_MPIRUN} (OpenMPI, which liggghts is built with) not found: "
+                "apt-get install openmpi-bin, or run with --np 1"
+            )
         return [OPENMPI_MPIRUN, "--allow-run-as-root", "--oversubscribe", "-np", str(ranks)]
 
     def screen(self, workdir):
@@ -84,8 +89,14 @@ def _banner_version(exe):
         deck = Path(tmp) / "empty.in"
         deck.write_text("\n")
         try:
-            out = subprocess.run([exe, "-in", str(deck), "-log", "none"], cwd=tmp, capture_output=True,
-                                 text=True, timeout=60, check=False).stdout
+            out = subprocess.run(
+                [exe, "-in", str(deck), "-log", "none"],
+                cwd=tmp,
+                capture_output=True,
+                text=True,
+                timeout=60,
+                check=False,
+            ).stdout
         except (OSError, subprocess.TimeoutExpired):
             return None
     for line in out.splitlines():

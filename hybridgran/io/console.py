@@ -1,4 +1,5 @@
 """Terminal conventions shared by the commands."""
+
 import os
 import sys
 

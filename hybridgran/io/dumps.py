@@ -9,6 +9,7 @@ Contact convention (ours, see :mod:`hybridgran.dem.cellstate`): ``dx dy dz`` = x
 image), ``fx fy fz`` (+ ``ftx fty ftz``) = force on id1 from id2. LAMMPS ``compute pair/local dx dy dz
 fx fy fz p1 p2 p3`` with ``pair granular`` already writes this: see ``lammps_inputs/dump_snippet``.
 """
+
 from itertools import islice
 from typing import NamedTuple
 
@@ -18,11 +19,12 @@ from hybridgran.errors import InputError
 
 ROLES = {
     "atoms": {"required": ("id", "x", "y", "z", "vx", "vy", "vz", "radius", "mass"), "optional": ()},
-    "contacts": {"required": ("id1", "id2", "fx", "fy", "fz"),
-                 "optional": (("ftx", "fty", "ftz"), ("dx", "dy", "dz"))},
+    "contacts": {"required": ("id1", "id2", "fx", "fy", "fz"), "optional": (("ftx", "fty", "ftz"), ("dx", "dy", "dz"))},
 }
-_BODY_ITEM = {"atoms": ("ITEM: ATOMS", "ITEM: NUMBER OF ATOMS"),
-              "contacts": ("ITEM: ENTRIES", "ITEM: NUMBER OF ENTRIES")}
+_BODY_ITEM = {
+    "atoms": ("ITEM: ATOMS", "ITEM: NUMBER OF ATOMS"),
+    "contacts": ("ITEM: ENTRIES", "ITEM: NUMBER OF ENTRIES"),
+}
 
 
 class Frame(NamedTuple):
@@ -32,6 +34,7 @@ class Frame(NamedTuple):
     periodic: (3,) bool array from ``ITEM: BOX BOUNDS pp pp ff``; columns: {role: (n,) float array}
     (optional contact roles only when present); time: ``ITEM: TIME`` value in s, or None.
     """
+
     timestep: int
     box: np.ndarray
     periodic: np.ndarray
@@ -51,8 +54,10 @@ def split_mapping(mapping):
     for role, column in (mapping or {}).items():
         kind = next((k for k in ROLES if role in roles_of(k)), None)
         if kind is None:
-            raise InputError(f"--map {role}={column}: unknown role {role!r}; roles: "
-                             f"{list(roles_of('atoms')) + list(roles_of('contacts'))}")
+            raise InputError(
+                f"--map {role}={column}: unknown role {role!r}; roles: "
+                f"{list(roles_of('atoms')) + list(roles_of('contacts'))}"
+            )
         out[kind][role] = column
     return out
 
@@ -75,13 +80,14 @@ def _column_index(names, kind, mapping, path):
     found = {role: names.index(col) for role, col in want.items() if col in names}
     for role in ROLES[kind]["required"]:
         if role not in found:
-            raise InputError(f"{path}: no column for role {role!r} (looked for {want[role]!r}); "
-                             f"columns present: {names}; map one with --map {role}=COLUMN")
+            raise InputError(
+                f"{path}: no column for role {role!r} (looked for {want[role]!r}); "
+                f"columns present: {names}; map one with --map {role}=COLUMN"
+            )
     for group in ROLES[kind]["optional"]:
         present = [r for r in group if r in found]
         if present and len(present) != len(group):
-            raise InputError(f"{path}: roles {list(group)} must come together; found only {present} "
-                             f"in columns {names}")
+            raise InputError(f"{path}: roles {list(group)} must come together; found only {present} in columns {names}")
     return found
 
 
@@ -112,18 +118,23 @@ class _Lines:
         lines = list(islice(self.fh, n))
         self.lineno += len(lines)
         if len(lines) < n:
-            raise InputError(f"{self.path}: truncated at line {self.lineno + 1}: timestep {timestep} "
-                             f"expects {n} rows from line {first}, found {len(lines)}")
+            raise InputError(
+                f"{self.path}: truncated at line {self.lineno + 1}: timestep {timestep} "
+                f"expects {n} rows from line {first}, found {len(lines)}"
+            )
         if n == 0:
             return np.empty((0, ncol))
         try:
             data = np.loadtxt(lines, ndmin=2)
         except ValueError as exc:
-            raise InputError(f"{self.path}: unreadable rows in lines {first}-{self.lineno} "
-                             f"(timestep {timestep}): {exc}") from None
+            raise InputError(
+                f"{self.path}: unreadable rows in lines {first}-{self.lineno} (timestep {timestep}): {exc}"
+            ) from None
         if data.shape[1] != ncol:
-            raise InputError(f"{self.path}: lines {first}-{self.lineno}: {data.shape[1]} values per row, "
-                             f"the header names {ncol} columns")
+            raise InputError(
+                f"{self.path}: lines {first}-{self.lineno}: {data.shape[1]} values per row, "
+                f"the header names {ncol} columns"
+            )
         return data
 
 
@@ -162,8 +173,9 @@ def _read_header(lines, kind):
             raise InputError(f"{lines.path}: line {lines.lineno}: unexpected {item!r} in a {kind} dump")
         item = lines.next(body_item)
     if timestep is None or n is None or box is None:
-        raise InputError(f"{lines.path}: line {lines.lineno}: frame header lacks TIMESTEP, "
-                         f"{count_item[6:]} or BOX BOUNDS")
+        raise InputError(
+            f"{lines.path}: line {lines.lineno}: frame header lacks TIMESTEP, {count_item[6:]} or BOX BOUNDS"
+        )
     return timestep, time, n, box, periodic, item.split()[2:]
 
 

@@ -1,6 +1,7 @@
 """Calibration figures: the paper's Fig. 1 (A1 and A4 against scalar strain and bulk density, with
 the fitted surfaces) and Fig. 2 (DEM stress against the law's stress along the load/unload history);
 :func:`render`, which draws a run's independent figures side by side."""
+
 import multiprocessing
 import os
 from pathlib import Path
@@ -74,8 +75,10 @@ def stacked_panels(n, data_aspect=None, width_in=7.0):
 def plot_calibration(states, law, out_dir):
     """Write fig1_coefficients.png and fig2_stress_history.png; return their paths."""
     out_dir = Path(out_dir)
-    return [str(_fig1(states, law, out_dir / "fig1_coefficients.png")),
-            str(_fig2(states, law, out_dir / "fig2_stress_history.png"))]
+    return [
+        str(_fig1(states, law, out_dir / "fig1_coefficients.png")),
+        str(_fig2(states, law, out_dir / "fig2_stress_history.png")),
+    ]
 
 
 def _fig1(states, law, path):
@@ -88,17 +91,21 @@ def _fig1(states, law, path):
     fig = plt.figure(figsize=(12, 5))
     lo, hi = law.valid_density_range
     rho_grid = np.linspace(lo, hi, 20)
-    for panel, (k, e, label, lim) in enumerate((
+    for panel, (k, e, label, lim) in enumerate(
+        (
             (0, e_n, "scalar normal strain $e_n$", law.data["valid_range"]["normal_strain"]),
-            (3, e_s, "scalar shear strain $e_s$", law.data["valid_range"]["shear_strain"]))):
+            (3, e_s, "scalar shear strain $e_s$", law.data["valid_range"]["shear_strain"]),
+        )
+    ):
         ax = fig.add_subplot(1, 2, panel + 1, projection="3d")
         a = np.asarray(states[f"A{k + 1}"])
         sel = loading & np.isfinite(a) & (e > 0)
         ax.scatter(np.log10(e[sel]), rho[sel], a[sel], s=6, c="k", label="DEM states (solved)")
         eg = np.geomspace(lim[0], lim[1], 30)
         E, R = np.meshgrid(eg, rho_grid)
-        coef = law.coefficients(E.ravel() if k < 2 else np.full(E.size, 1e-3), E.ravel() if k >= 2 else np.full(E.size, 1e-3),
-                                R.ravel())[:, k].reshape(E.shape)
+        coef = law.coefficients(
+            E.ravel() if k < 2 else np.full(E.size, 1e-3), E.ravel() if k >= 2 else np.full(E.size, 1e-3), R.ravel()
+        )[:, k].reshape(E.shape)
         ax.plot_surface(np.log10(E), R, coef, alpha=0.5, cmap="viridis")
         ax.set_xlabel(f"log10 {label}")
         ax.set_ylabel("bulk density (kg/m$^3$)")
@@ -128,7 +135,9 @@ def _fig2(states, law, path):
     for ax, name in zip(axes[:, 0], packings):
         sel = np.asarray(states["packing"]) == name
         t = np.asarray(states["time_s"])[sel]
-        for j, (label, colour) in enumerate((("$\\sigma_{xx}$", "C0"), ("$\\sigma_{zz}$", "C2"), ("$\\tau_{zx}$", "C3"))):
+        for j, (label, colour) in enumerate(
+            (("$\\sigma_{xx}$", "C0"), ("$\\sigma_{zz}$", "C2"), ("$\\tau_{zx}$", "C3"))
+        ):
             col = (0, 2, 5)[j]
             ax.plot(t, stress[sel, col], "o", ms=3, color=colour, label=f"DEM {label}")
             ax.plot(t, pred[sel, col], "-", color=colour, label=f"law {label}")

@@ -1,4 +1,5 @@
 """Atomic output: every file is written to a temporary name in the same folder, then renamed."""
+
 import csv
 import json
 import os

@@ -1,5 +1,6 @@
 """A collapse run's output folder, read back and validated: ``summary.json`` (the one summary schema
 every engine writes, :data:`SUMMARY_SCHEMA`), ``profiles.csv`` and its packing-fraction PNGs."""
+
 import csv
 import json
 import math
@@ -15,10 +16,18 @@ ENGINES = ("sph", "lammps", "liggghts")
 DEM_ENGINES = ("lammps", "liggghts")
 PROFILE_COLUMNS = ("time_s", "x_m", "height_m")
 SUMMARY_SCHEMA = {  # the fields every collapse summary.json carries (SPH and DEM alike): field -> kind
-    "engine": "engine", "scene": "str", "n_particles": "count", "n_steps": "count",
-    "t_end_s": "number", "wall_time_s": "number", "initial_width_m": "positive",
-    "initial_height_m": "positive", "runout_m": "measure", "final_height_m": "measure",
-    "angle_of_repose_deg": "measure", "at_rest": "bool",
+    "engine": "engine",
+    "scene": "str",
+    "n_particles": "count",
+    "n_steps": "count",
+    "t_end_s": "number",
+    "wall_time_s": "number",
+    "initial_width_m": "positive",
+    "initial_height_m": "positive",
+    "runout_m": "measure",
+    "final_height_m": "measure",
+    "angle_of_repose_deg": "measure",
+    "at_rest": "bool",
 }
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -74,17 +83,25 @@ def load_run(run_dir):
     profiles = _read_profiles(run_dir / "profiles.csv")
     two_sided, assumed = _sidedness(summary)
     L0 = float(summary["initial_width_m"])
-    maps = tuple(sorted((p for p in run_dir.iterdir()
-                         if p.is_file() and p.suffix.lower() == ".png" and "packing" in p.name.lower()),
-                        key=lambda p: _natural_key(p.name)))
+    maps = tuple(
+        sorted(
+            (
+                p
+                for p in run_dir.iterdir()
+                if p.is_file() and p.suffix.lower() == ".png" and "packing" in p.name.lower()
+            ),
+            key=lambda p: _natural_key(p.name),
+        )
+    )
     label = f"{summary['engine']}: {run_dir.resolve().name}"
     return CollapseRun(run_dir, label, summary, profiles, maps, two_sided, assumed, L0)
 
 
 def _read_summary(path):
     if not path.is_file():
-        raise InputError(f"{path}: missing (a run directory needs summary.json, profiles.csv and "
-                         f"its packing-fraction PNGs)")
+        raise InputError(
+            f"{path}: missing (a run directory needs summary.json, profiles.csv and its packing-fraction PNGs)"
+        )
     try:
         summary = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
@@ -155,8 +172,9 @@ def _read_profiles(path):
         try:
             values.append([float(row[i]) for i in index])
         except (IndexError, ValueError):
-            raise InputError(f"{path}: line {line}: expected numbers in {', '.join(PROFILE_COLUMNS)}, "
-                             f"got {row}") from None
+            raise InputError(
+                f"{path}: line {line}: expected numbers in {', '.join(PROFILE_COLUMNS)}, got {row}"
+            ) from None
     if not values:
         raise InputError(f"{path}: no profile rows")
     data = np.array(values)

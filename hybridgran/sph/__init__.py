@@ -9,6 +9,7 @@ step, the time-step rule, the blow-up checks), ``run`` (settle, collapse, output
 quasi-static stress, kinetic-theory stress), ``equations2d``/``equations3d`` (the SPH kernels),
 ``sleep``, ``checks``. Imported lazily, so ``hybridgran --help`` does not load Numba.
 """
+
 __all__ = ["Run", "make_setup", "run_collapse"]
 
 

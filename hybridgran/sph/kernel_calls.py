@@ -4,6 +4,7 @@ the kernel's order, to the kernel of the same name in :mod:`hybridgran.sph.kerne
 :mod:`hybridgran.sph.kernels.equations3d` or :mod:`hybridgran.sph.kernels.sleep`: the kernels, and
 so the results, are those of a positional call. Arrays as in equations2d's docstring.
 """
+
 from hybridgran.sph.kernels import equations2d as eq2
 from hybridgran.sph.kernels import equations3d as eq3
 from hybridgran.sph.kernels import sleep
@@ -20,18 +21,60 @@ def velocity_gradient_2d(*, pos, vel, vol, active, nbr, nnb, h, grad):
 
 def update_stress_2d(*, active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
     """Returns the number of particles in tension (artificial stress on)."""
-    return eq2.update_stress_2d(active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin,
-                                eps_art)
+    return eq2.update_stress_2d(
+        active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
+    )
 
 
 def extrapolate_wall_stress_2d(*, pos, rho, sig_m, dummies, nbr, nnb, h, gx, gz):
     eq2.extrapolate_wall_stress_2d(pos, rho, sig_m, dummies, nbr, nnb, h, gx, gz)
 
 
-def accelerations_2d(*, pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_id, h, w_dp, alpha, beta,
-                     gx, gz, any_art, acc, wall_push):
-    eq2.accelerations_2d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_id, h, w_dp, alpha, beta,
-                         gx, gz, any_art, acc, wall_push)
+def accelerations_2d(
+    *,
+    pos,
+    vel,
+    rho,
+    mass,
+    sig_m,
+    art,
+    c,
+    active,
+    nbr,
+    nnb,
+    wall_id,
+    h,
+    w_dp,
+    alpha,
+    beta,
+    gx,
+    gz,
+    any_art,
+    acc,
+    wall_push,
+):
+    eq2.accelerations_2d(
+        pos,
+        vel,
+        rho,
+        mass,
+        sig_m,
+        art,
+        c,
+        active,
+        nbr,
+        nnb,
+        wall_id,
+        h,
+        w_dp,
+        alpha,
+        beta,
+        gx,
+        gz,
+        any_art,
+        acc,
+        wall_push,
+    )
 
 
 def kick_drift_2d(*, active, dt, acc, vel, pos, rho, sig_m, wall_push, mu_wall, depth, damping, guard):
@@ -58,18 +101,62 @@ def velocity_gradient_3d(*, pos, vel, vol, active, nbr, nnb, h, depth, grad):
 
 def update_stress_3d(*, active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
     """Returns the number of particles in tension (artificial stress on)."""
-    return eq3.update_stress_3d(active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin,
-                                eps_art)
+    return eq3.update_stress_3d(
+        active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
+    )
 
 
 def extrapolate_wall_stress_3d(*, pos, rho, sig_m, dummies, nbr, nnb, wall_id, h, gx, gz):
     eq3.extrapolate_wall_stress_3d(pos, rho, sig_m, dummies, nbr, nnb, wall_id, h, gx, gz)
 
 
-def accelerations_3d(*, pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_id, h, w_dp, depth, alpha,
-                     beta, gx, gz, any_art, acc, wall_push):
-    eq3.accelerations_3d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_id, h, w_dp, depth, alpha,
-                         beta, gx, gz, any_art, acc, wall_push)
+def accelerations_3d(
+    *,
+    pos,
+    vel,
+    rho,
+    mass,
+    sig_m,
+    art,
+    c,
+    active,
+    nbr,
+    nnb,
+    wall_id,
+    h,
+    w_dp,
+    depth,
+    alpha,
+    beta,
+    gx,
+    gz,
+    any_art,
+    acc,
+    wall_push,
+):
+    eq3.accelerations_3d(
+        pos,
+        vel,
+        rho,
+        mass,
+        sig_m,
+        art,
+        c,
+        active,
+        nbr,
+        nnb,
+        wall_id,
+        h,
+        w_dp,
+        depth,
+        alpha,
+        beta,
+        gx,
+        gz,
+        any_art,
+        acc,
+        wall_push,
+    )
 
 
 def kick_drift_3d(*, active, dt, acc, vel, pos, wall_push, mu_wall, damping, guard):
@@ -99,5 +186,8 @@ def kernel_module(name):
     return next(m for m in (eq2, eq3, sleep) if hasattr(m, name)).__name__
 
 
-__all__ = [name for name, fn in list(globals().items())
-           if callable(fn) and getattr(fn, "__module__", None) == __name__ and not name.startswith("kernel_")]
+__all__ = [
+    name
+    for name, fn in list(globals().items())
+    if callable(fn) and getattr(fn, "__module__", None) == __name__ and not name.startswith("kernel_")
+]

@@ -2,6 +2,7 @@
 at t = 0, integrate until the deposit is at rest or t_end (:class:`Run`). Python owns the loop, the
 outputs, the checkpoints and the progress bar; :class:`hybridgran.sph.stepper.Stepper` one step.
 """
+
 import math
 import os
 import pickle
@@ -16,16 +17,23 @@ from hybridgran.errors import InputError, InstabilityError
 from hybridgran.io.console import progress_wanted
 from hybridgran.io.files import atomic_path
 from hybridgran.sph.kernels.sleep import asleep_mask
-from hybridgran.sph.state import Particles, initial_particles, kinetic_energy, make_setup, potential_energy, remove_walls
+from hybridgran.sph.state import (
+    Particles,
+    initial_particles,
+    kinetic_energy,
+    make_setup,
+    potential_energy,
+    remove_walls,
+)
 from hybridgran.sph.stepper import Stepper
 
 CHECKPOINT = "checkpoint.npz"
 CHECKPOINT_VERSION = 2
-SETTLE_KE_RATIO = 1e-7     # settled: KE below this fraction of the bed's potential energy
-SETTLE_RAMP = 0.5          # fraction of settle_time_s over which gravity is ramped up
-PARALLEL_MIN_PARTICLES = 1000   # granular particles from which the kernels run on every thread
+SETTLE_KE_RATIO = 1e-7  # settled: KE below this fraction of the bed's potential energy
+SETTLE_RAMP = 0.5  # fraction of settle_time_s over which gravity is ramped up
+PARALLEL_MIN_PARTICLES = 1000  # granular particles from which the kernels run on every thread
 AT_REST_MIN_TIME_S = 0.02  # no at-rest verdict before this (KE and released PE are both ~0 at t = 0)
-AT_REST_HOLD_S = 0.05      # ... and the criterion must hold this long (a slowly starting slide is not rest)
+AT_REST_HOLD_S = 0.05  # ... and the criterion must hold this long (a slowly starting slide is not rest)
 
 
 def thread_count(n_particles):
@@ -67,9 +75,13 @@ class Run:
         self.progress = progress
         self.stepper = Stepper(self.setup)
         out = scene.output
-        self.recorder = CollapseRecorder(self.out_dir or Path("."), self.setup.geometry, engine="sph",
-                                         vtu=bool(out["vtu"]) and self.out_dir is not None,
-                                         figures=bool(out["figures"]) and self.out_dir is not None)
+        self.recorder = CollapseRecorder(
+            self.out_dir or Path("."),
+            self.setup.geometry,
+            engine="sph",
+            vtu=bool(out["vtu"]) and self.out_dir is not None,
+            figures=bool(out["figures"]) and self.out_dir is not None,
+        )
         self.fields = set(out["fields"])
         self.p = None
         self.t = 0.0
@@ -77,7 +89,7 @@ class Run:
         self.stage = "settle"
         self.settle_steps = 0
         self.settle_time = 0.0
-        self.z0 = None            # heights at t = 0 of the collapse, of the particles z0_ids
+        self.z0 = None  # heights at t = 0 of the collapse, of the particles z0_ids
         self.z0_ids = None
         self.next_output = 0.0
         self.n_outputs = 0
@@ -87,7 +99,7 @@ class Run:
         self.ke_ratio = None
         self.diagnosis = None
         self.stop_at_rest = scene.sph["stop_at_rest"]
-        self.wall_time = None     # s, of run_collapse from start to finish
+        self.wall_time = None  # s, of run_collapse from start to finish
         self.summary_data = None  # run_collapse's summary
 
     # --- stages ------------------------------------------------------------------------------
@@ -120,7 +132,7 @@ class Run:
         self.settle_steps, self.settle_time = n, t
         self.p = remove_walls(p, self.scene.removed_walls)
         self.stepper.neighbours(self.p, force=True)
-        self.z0 = self.p.pos[:self.p.nf, -1].copy()
+        self.z0 = self.p.pos[: self.p.nf, -1].copy()
         self.z0_ids = self.p.ids.copy()
         self.stage = "collapse"
         self.t = 0.0
@@ -180,14 +192,21 @@ class Run:
         p = self.p
         z0 = np.empty(p.nf)
         z0[self.z0_ids] = self.z0
-        return self.setup.mass_depth * self.setup.gravity * float((p.mass[:p.nf] * (z0[p.ids] - p.pos[:p.nf, -1])).sum())
+        return (
+            self.setup.mass_depth * self.setup.gravity * float((p.mass[: p.nf] * (z0[p.ids] - p.pos[: p.nf, -1])).sum())
+        )
 
     def _bar(self, total):
         if not self.progress:
             return None
         from tqdm import tqdm
 
-        return tqdm(total=total, unit="s", desc=f"sph {self.scene.name}", bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]")
+        return tqdm(
+            total=total,
+            unit="s",
+            desc=f"sph {self.scene.name}",
+            bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s [{elapsed}<{remaining}]",
+        )
 
     # --- outputs -----------------------------------------------------------------------------
     def frame_arrays(self):
@@ -195,8 +214,14 @@ class Run:
         p = self.p
         nf = p.nf
         order = np.argsort(p.ids)
-        out = {"positions": p.pos[:nf][order], "velocity": None, "packing": None, "stress": None,
-               "strain": None, "point_data": {}}
+        out = {
+            "positions": p.pos[:nf][order],
+            "velocity": None,
+            "packing": None,
+            "stress": None,
+            "strain": None,
+            "point_data": {},
+        }
         if "velocity" in self.fields:
             out["velocity"] = p.vel[:nf][order]
         if "packing_fraction" in self.fields or self.recorder.figures:
@@ -217,15 +242,26 @@ class Run:
         p = self.p
         nf = p.nf
         order = np.argsort(p.ids)
-        return {"time_s": self.t, "positions": p.pos[:nf][order], "velocities": p.vel[:nf][order],
-                "packing_fraction": p.rho[:nf][order] / self.setup.materials.density_kgm3,
-                "mass": p.mass[:nf][order] * self.setup.mass_depth}
+        return {
+            "time_s": self.t,
+            "positions": p.pos[:nf][order],
+            "velocities": p.vel[:nf][order],
+            "packing_fraction": p.rho[:nf][order] / self.setup.materials.density_kgm3,
+            "mass": p.mass[:nf][order] * self.setup.mass_depth,
+        }
 
     def output(self):
         a = self.frame_arrays()
-        self.recorder.add_frame(self.t, a["positions"], 0.5 * self.setup.spacing, velocity=a["velocity"],
-                                packing=a["packing"], stress=a["stress"], strain=a["strain"],
-                                point_data=a["point_data"])
+        self.recorder.add_frame(
+            self.t,
+            a["positions"],
+            0.5 * self.setup.spacing,
+            velocity=a["velocity"],
+            packing=a["packing"],
+            stress=a["stress"],
+            strain=a["strain"],
+            point_data=a["point_data"],
+        )
         if self.z0 is not None:
             self.recorder.add_energy(self.t, kinetic_energy(self.p, self.setup.mass_depth), self.released_potential())
         self.n_outputs += 1
@@ -236,44 +272,79 @@ class Run:
         law = s.law
         n_steps = self.settle_steps + self.step_count
         return {
-            "engine": "sph", "scene": sc.name, "scene_source": sc.source, "kind": sc.kind,
-            "status": "unstable" if self.diagnosis else "ok", "diagnosis": self.diagnosis,
-            "n_particles": self.p.nf if self.p is not None else 0, "n_steps": n_steps,
-            "n_settle_steps": self.settle_steps, "settle_time_s": self.settle_time,
-            "t_end_s": self.t, "t_max_s": sc.sph["t_end_s"], "at_rest": bool(self.at_rest),
+            "engine": "sph",
+            "scene": sc.name,
+            "scene_source": sc.source,
+            "kind": sc.kind,
+            "status": "unstable" if self.diagnosis else "ok",
+            "diagnosis": self.diagnosis,
+            "n_particles": self.p.nf if self.p is not None else 0,
+            "n_steps": n_steps,
+            "n_settle_steps": self.settle_steps,
+            "settle_time_s": self.settle_time,
+            "t_end_s": self.t,
+            "t_max_s": sc.sph["t_end_s"],
+            "at_rest": bool(self.at_rest),
             "kinetic_over_released_energy": self.ke_ratio,
             "wall_time_s": self.stepping_wall if self.wall_time is None else self.wall_time,
             "stepping_wall_time_s": self.stepping_wall,
             "particle_steps_per_s": (self.p.nf * n_steps / self.stepping_wall) if self.stepping_wall > 0 else None,
-            "awake_particle_steps_per_s": (self.stepper.awake_steps / self.stepping_wall
-                                           if self.stepping_wall > 0 else None),
-            "law": {"path": str(getattr(law, "path", "")), "description": law.data.get("description", ""),
-                    "provenance": law.data.get("provenance", {}), "moduli_source": s.moduli_source},
+            "awake_particle_steps_per_s": (
+                self.stepper.awake_steps / self.stepping_wall if self.stepping_wall > 0 else None
+            ),
+            "law": {
+                "path": str(getattr(law, "path", "")),
+                "description": law.data.get("description", ""),
+                "provenance": law.data.get("provenance", {}),
+                "moduli_source": s.moduli_source,
+            },
             "materials": s.materials.as_dict(),
-            "resolution": {"spacing_m": s.spacing, "h_m": s.h,
-                           "lattice": list(sc.lattice) + ([s.depth_layers] if s.dim == 3 else []),
-                           "dimension": s.dim, "depth_spacing_m": s.spacing_y if s.dim == 3 else None,
-                           "front_back_walls": "mirror boundaries with wall friction" if s.dim == 3 else
-                           ("Coulomb drag term" if s.depth_drag > 0 else "none (wide channel)")},
+            "resolution": {
+                "spacing_m": s.spacing,
+                "h_m": s.h,
+                "lattice": list(sc.lattice) + ([s.depth_layers] if s.dim == 3 else []),
+                "dimension": s.dim,
+                "depth_spacing_m": s.spacing_y if s.dim == 3 else None,
+                "front_back_walls": "mirror boundaries with wall friction"
+                if s.dim == 3
+                else ("Coulomb drag term" if s.depth_drag > 0 else "none (wide channel)"),
+            },
             "dt_factor": sc.sph["dt_factor"],
-            "asleep_at_end": (int(np.count_nonzero(asleep_mask(self.p.quiet, self.stepper.sleep[1])))
-                              if self.stepper.sleep is not None and self.p is not None else 0),
+            "asleep_at_end": (
+                int(np.count_nonzero(asleep_mask(self.p.quiet, self.stepper.sleep[1])))
+                if self.stepper.sleep is not None and self.p is not None
+                else 0
+            ),
             "scene_values": sc.as_dict(),
         }
 
     def finish(self):
-        return self.recorder.finish(self.summary()) if self.out_dir is not None else {**self.summary(), **self.recorder.deposit()}
+        return (
+            self.recorder.finish(self.summary())
+            if self.out_dir is not None
+            else {**self.summary(), **self.recorder.deposit()}
+        )
 
     # --- checkpoints -------------------------------------------------------------------------
     def write_checkpoint(self):
         p = self.p
         arrays = {f"p_{k}": v for k, v in p.arrays().items()}
-        meta = {"version": CHECKPOINT_VERSION, "nf": p.nf, "t": self.t, "step_count": self.step_count,
-                "settle_steps": self.settle_steps, "settle_time": self.settle_time,
-                "next_output": self.next_output, "n_outputs": self.n_outputs, "stepping_wall": self.stepping_wall,
-                "n_builds": self.stepper.nl.n_builds, "awake_steps": self.stepper.awake_steps,
-                "rest_since": self.rest_since,
-                "scene": self.scene.as_dict(), "recorder": self.recorder.state()}
+        meta = {
+            "version": CHECKPOINT_VERSION,
+            "nf": p.nf,
+            "t": self.t,
+            "step_count": self.step_count,
+            "settle_steps": self.settle_steps,
+            "settle_time": self.settle_time,
+            "next_output": self.next_output,
+            "n_outputs": self.n_outputs,
+            "stepping_wall": self.stepping_wall,
+            "n_builds": self.stepper.nl.n_builds,
+            "awake_steps": self.stepper.awake_steps,
+            "rest_since": self.rest_since,
+            "scene": self.scene.as_dict(),
+            "recorder": self.recorder.state(),
+        }
         blob = np.frombuffer(pickle.dumps(meta), dtype=np.uint8)
         with atomic_path(self.out_dir / CHECKPOINT) as tmp:
             with open(tmp, "wb") as fh:
@@ -295,13 +366,23 @@ class Run:
             if meta.get("version") != CHECKPOINT_VERSION:
                 raise InputError(f"{path}: checkpoint version {meta.get('version')}, expected {CHECKPOINT_VERSION}")
             if _resumable(meta["scene"]) != _resumable(self.scene.as_dict()):
-                raise InputError(f"{path}: checkpoint was written for a different scene (or --set values); "
-                                 f"only {sorted(RESUME_MAY_CHANGE)} may change on --resume")
+                raise InputError(
+                    f"{path}: checkpoint was written for a different scene (or --set values); "
+                    f"only {sorted(RESUME_MAY_CHANGE)} may change on --resume"
+                )
             arr = {k[2:]: data[k].copy() for k in data.files if k.startswith("p_")}
             self.z0, self.z0_ids = data["z0"].copy(), data["z0_ids"].copy()
         self.p = Particles(nf=int(meta["nf"]), **arr)
-        for key in ("t", "step_count", "settle_steps", "settle_time", "next_output", "n_outputs", "stepping_wall",
-                    "rest_since"):
+        for key in (
+            "t",
+            "step_count",
+            "settle_steps",
+            "settle_time",
+            "next_output",
+            "n_outputs",
+            "stepping_wall",
+            "rest_since",
+        ):
             setattr(self, key, meta[key])
         self.recorder.restore(meta["recorder"])
         self.stage = "collapse"
@@ -350,6 +431,7 @@ def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False,
             run.finish()
         elif out_dir is not None:
             from hybridgran.io.files import write_json
+
             write_json(Path(out_dir) / "summary.json", run.summary())
         raise
     run.wall_time = time.perf_counter() - start

@@ -2,6 +2,7 @@
 the law and the materials) and the particles (:class:`Particles`), with the operations on them
 that are no time step: the initial lattice bed, removing walls, re-ordering, the energies.
 """
+
 import math
 from dataclasses import dataclass, field, fields, replace
 
@@ -14,39 +15,40 @@ from hybridgran.sph.kernels.constitutive import Kinetic, QuasiStatic, elastic_mo
 from hybridgran.sph.kernels.smoothing import SUPPORT, w2, w3
 from hybridgran.sph.walls import WALL_NAMES, extrude_over_depth, n_layers, wall_particles
 
-RUNAWAY_FACTOR = 10.0      # |u| > 10 sqrt(2 g H0): runaway
+RUNAWAY_FACTOR = 10.0  # |u| > 10 sqrt(2 g H0): runaway
 
 
 @dataclass(frozen=True)
 class Setup:
     """Everything that stays fixed during a run (SI)."""
+
     scene: object
     law: object
     materials: object
-    dim: int               # 2: plane strain; 3: the channel's depth resolved
-    spacing: float         # in the x-z plane
-    spacing_y: float       # across the depth (3-D), = depth / depth_layers
-    depth_layers: int      # 3-D particle layers across the depth (1 in 2-D)
+    dim: int  # 2: plane strain; 3: the channel's depth resolved
+    spacing: float  # in the x-z plane
+    spacing_y: float  # across the depth (3-D), = depth / depth_layers
+    depth_layers: int  # 3-D particle layers across the depth (1 in 2-D)
     h: float
     rho0: float
-    mass: float            # kg (3-D) or kg per m of depth (2-D)
+    mass: float  # kg (3-D) or kg per m of depth (2-D)
     qs: QuasiStatic
     table: np.ndarray
     moduli_source: str
-    kin: object            # Kinetic or None (kinetic stress off)
+    kin: object  # Kinetic or None (kinetic stress off)
     alpha: float
     beta: float
     eps_art: float
     w_dp: float
     gravity: float
     mu_wall: float
-    depth_drag: float      # channel depth W for the 2-D side-wall drag, 0 = off
+    depth_drag: float  # channel depth W for the 2-D side-wall drag, 0 = off
     c_ref: float
     dt_factor: float
     u_max: float
     layers: int
     span: tuple
-    bounds: tuple          # lo_x, hi_x, lo_z, hi_z for the "left the domain" check
+    bounds: tuple  # lo_x, hi_x, lo_z, hi_z for the "left the domain" check
     geometry: CollapseGeometry
 
     @property
@@ -58,6 +60,7 @@ class Setup:
 @dataclass
 class Particles:
     """Granular particles 0..nf-1 followed by wall dummies (arrays over all) and granular-only arrays."""
+
     nf: int
     pos: np.ndarray
     vel: np.ndarray
@@ -74,7 +77,7 @@ class Particles:
     grad: np.ndarray = field(default=None)
     acc: np.ndarray = field(default=None)
     wall_push: np.ndarray = field(default=None)
-    quiet: np.ndarray = field(default=None)      # steps in a row below the sleep speed (sleep.py)
+    quiet: np.ndarray = field(default=None)  # steps in a row below the sleep speed (sleep.py)
 
     def __post_init__(self):
         nf = self.nf
@@ -112,8 +115,7 @@ def make_setup(scene, law=None, materials=None):
     table, source = elastic_moduli_table(law, rho_lo, rho_hi)
     drho = (rho_hi - rho_lo) / (len(table) - 1)
     g = ph["gravity_mps2"]
-    qs = QuasiStatic(rho_lo, rho_hi, rho0 * g * spacing, ph["phi_critical"], ph["phi_exponent"], rho_p,
-                     rho_lo, drho)
+    qs = QuasiStatic(rho_lo, rho_hi, rho0 * g * spacing, ph["phi_critical"], ph["phi_exponent"], rho_p, rho_lo, drho)
     kin = Kinetic(materials.diameter_m, materials.restitution, rho_p, 0.64) if ph["kinetic_stress"] else None
     nx, nz = scene.lattice
     width, height = nx * spacing, nz * spacing
@@ -126,15 +128,36 @@ def make_setup(scene, law=None, materials=None):
     geometry = CollapseGeometry.for_box(scene.removed_walls, width, height, spacing)
     mass = rho0 * spacing * spacing * (spacing_y if dim == 3 else 1.0)
     w_dp = w3((spacing * spacing * spacing_y) ** (1.0 / 3.0), h) if dim == 3 else w2(spacing, h)
-    return Setup(scene=scene, law=law, materials=materials, dim=dim, spacing=spacing, spacing_y=spacing_y,
-                 depth_layers=depth_layers, h=h, rho0=rho0,
-                 mass=mass, qs=qs, table=table, moduli_source=source, kin=kin,
-                 alpha=sp["artificial_viscosity"], beta=sp["artificial_viscosity_beta"],
-                 eps_art=sp["artificial_stress"], w_dp=w_dp, gravity=g,
-                 mu_wall=materials.wall_friction,
-                 depth_drag=scene.depth_m if ph["side_wall_friction"] and dim == 2 else 0.0,
-                 c_ref=c_ref, dt_factor=sp["dt_factor"], u_max=RUNAWAY_FACTOR * math.sqrt(2 * g * height), layers=layers, span=span,
-                 bounds=bounds, geometry=geometry)
+    return Setup(
+        scene=scene,
+        law=law,
+        materials=materials,
+        dim=dim,
+        spacing=spacing,
+        spacing_y=spacing_y,
+        depth_layers=depth_layers,
+        h=h,
+        rho0=rho0,
+        mass=mass,
+        qs=qs,
+        table=table,
+        moduli_source=source,
+        kin=kin,
+        alpha=sp["artificial_viscosity"],
+        beta=sp["artificial_viscosity_beta"],
+        eps_art=sp["artificial_stress"],
+        w_dp=w_dp,
+        gravity=g,
+        mu_wall=materials.wall_friction,
+        depth_drag=scene.depth_m if ph["side_wall_friction"] and dim == 2 else 0.0,
+        c_ref=c_ref,
+        dt_factor=sp["dt_factor"],
+        u_max=RUNAWAY_FACTOR * math.sqrt(2 * g * height),
+        layers=layers,
+        span=span,
+        bounds=bounds,
+        geometry=geometry,
+    )
 
 
 def initial_particles(setup):
@@ -156,12 +179,24 @@ def initial_particles(setup):
     dim = setup.dim
     n_sig = 6 if dim == 3 else 4
     pos = np.vstack([bed, walls])
-    p = Particles(nf=nf, pos=np.ascontiguousarray(pos), vel=np.zeros((n, dim)), rho=np.full(n, setup.rho0),
-                  mass=np.full(n, setup.mass), sig_m=np.zeros((n, n_sig)), art=np.zeros((n, 3)),
-                  c=np.full(n, setup.c_ref), wall_id=np.concatenate([np.full(nf, -1), wall_ids]).astype(np.int64),
-                  sig_s=np.zeros((nf, n_sig)), strain=np.zeros((nf, n_sig)), e_acc=np.zeros(nf),
-                  ids=np.arange(nf), grad=np.zeros((nf, dim * dim)), acc=np.zeros((nf, dim)),
-                  wall_push=np.zeros((nf, 4 if dim == 3 else 3)))
+    p = Particles(
+        nf=nf,
+        pos=np.ascontiguousarray(pos),
+        vel=np.zeros((n, dim)),
+        rho=np.full(n, setup.rho0),
+        mass=np.full(n, setup.mass),
+        sig_m=np.zeros((n, n_sig)),
+        art=np.zeros((n, 3)),
+        c=np.full(n, setup.c_ref),
+        wall_id=np.concatenate([np.full(nf, -1), wall_ids]).astype(np.int64),
+        sig_s=np.zeros((nf, n_sig)),
+        strain=np.zeros((nf, n_sig)),
+        e_acc=np.zeros(nf),
+        ids=np.arange(nf),
+        grad=np.zeros((nf, dim * dim)),
+        acc=np.zeros((nf, dim)),
+        wall_push=np.zeros((nf, 4 if dim == 3 else 3)),
+    )
     return p
 
 
@@ -184,7 +219,7 @@ def remove_walls(p, names):
     """The same particles without the dummies of the named walls."""
     gone = [WALL_NAMES[n] for n in names]
     keep = np.ones(len(p.pos), bool)
-    keep[p.nf:] = ~np.isin(p.wall_id[p.nf:], gone)
+    keep[p.nf :] = ~np.isin(p.wall_id[p.nf :], gone)
     out = {k: np.ascontiguousarray(getattr(p, k)[keep]) for k in Particles.ALL}
     return replace(p, **out)
 

@@ -15,6 +15,7 @@ Time step, recomputed every step:
   dt = C min( h / (c_max (1 + 0.6 alpha) + |u|_max),  sqrt(h / max(g, |a|_max)) / 4,  h^2 / (8 nu_max) )
 with c = sqrt(max(A1, A4 P) / rho_b) from the law's stiffness (Monaghan 1992; Morris et al. 1997).
 """
+
 import math
 import time
 from types import SimpleNamespace
@@ -30,10 +31,10 @@ from hybridgran.sph.kernels.sleep import asleep_mask, awake_set
 from hybridgran.sph.kernels.smoothing import SUPPORT
 from hybridgran.sph.state import RUNAWAY_FACTOR, reorder
 
-DT_COLLAPSE = 1e-3         # dt below 1e-3 of the first step's: collapsed
-GUARD_DISTANCE = 0.25      # non-penetration guard: closest approach to a wall face, in spacings
-RESORT_EVERY = 10          # neighbour-table builds between cell re-sorts
-CROWDING_FACTOR = 4.0      # a neighbour row this many times the settled bed's: particles clumping
+DT_COLLAPSE = 1e-3  # dt below 1e-3 of the first step's: collapsed
+GUARD_DISTANCE = 0.25  # non-penetration guard: closest approach to a wall face, in spacings
+RESORT_EVERY = 10  # neighbour-table builds between cell re-sorts
+CROWDING_FACTOR = 4.0  # a neighbour row this many times the settled bed's: particles clumping
 
 
 class KernelTimer:
@@ -41,8 +42,8 @@ class KernelTimer:
     counted twice): the step breakdown of :mod:`hybridgran.bench.perf`, through :meth:`Stepper.time_kernels`."""
 
     def __init__(self):
-        self.spent = {}     # name: s
-        self._inner = []    # per open call: time spent in wrapped calls inside it
+        self.spent = {}  # name: s
+        self._inner = []  # per open call: time spent in wrapped calls inside it
 
     def wrap(self, name, fn):
         def timed(*args, **kwargs):
@@ -56,6 +57,7 @@ class KernelTimer:
                 self.spent[name] = self.spent.get(name, 0.0) + total - inner
                 if self._inner:
                     self._inner[-1] += total
+
         return timed
 
 
@@ -80,22 +82,25 @@ class Stepper:
         self.setup = setup
         self.resort_every = resort_every
         self.kernels = kernel_table()  # kernel_calls' entry points, timed ones after time_kernels
-        self._build = None           # NeighbourList.build, or a timed wrapper of it (time_kernels)
-        self.nl = NeighbourList(SUPPORT * setup.h, setup.scene.sph["neighbour_skin"] * SUPPORT * setup.h,
-                                mirror_depth=setup.scene.depth_m if setup.dim == 3 else 0.0)
+        self._build = None  # NeighbourList.build, or a timed wrapper of it (time_kernels)
+        self.nl = NeighbourList(
+            SUPPORT * setup.h,
+            setup.scene.sph["neighbour_skin"] * SUPPORT * setup.h,
+            mirror_depth=setup.scene.depth_m if setup.dim == 3 else 0.0,
+        )
         self.dt0 = None
-        self.typical_row = None   # median neighbour-row length of the first build
-        self.crowded = None       # (particle id, row length, position) of an over-full row, see _watch_crowding
-        self.sleep = None         # (v_s m/s, n_quiet steps) once settled particles may sleep
-        self._active = None       # indices of the particles awake, rebuilt when that set changes
-        self._dummies = None      # wall dummies an awake particle reads (all without sleep), see dummies
+        self.typical_row = None  # median neighbour-row length of the first build
+        self.crowded = None  # (particle id, row length, position) of an over-full row, see _watch_crowding
+        self.sleep = None  # (v_s m/s, n_quiet steps) once settled particles may sleep
+        self._active = None  # indices of the particles awake, rebuilt when that set changes
+        self._dummies = None  # wall dummies an awake particle reads (all without sleep), see dummies
         self._asleep_in_tension = False
-        self._rebuild_next = False   # a woken sleeper's row overflowed the table: rebuild before stepping
-        self._near = None            # per particle: 1 if an awake mover lists it (sleep.mark_near_moving)
-        self.awake_steps = 0         # particle-steps actually integrated (sleepers left out)
-        self._guard = None           # the wall guard of kick_drift, for the walls in _guard_layout
-        self._guard_layout = None    # (granular count, particle count) the guard was made for
-        self._vol = None             # buffer of the particle volumes m/rho
+        self._rebuild_next = False  # a woken sleeper's row overflowed the table: rebuild before stepping
+        self._near = None  # per particle: 1 if an awake mover lists it (sleep.mark_near_moving)
+        self.awake_steps = 0  # particle-steps actually integrated (sleepers left out)
+        self._guard = None  # the wall guard of kick_drift, for the walls in _guard_layout
+        self._guard_layout = None  # (granular count, particle count) the guard was made for
+        self._vol = None  # buffer of the particle volumes m/rho
 
     def time_kernels(self, timer):
         """Book the time of every kernel call and neighbour-table build in ``timer`` (a
@@ -127,8 +132,9 @@ class Stepper:
             if self.sleep is None:
                 self._dummies = np.arange(p.nf, len(p.pos), dtype=np.int64)
             else:
-                self._dummies = self.kernels.dummies_read(nf=p.nf, n=len(p.pos), nbr=self.nl.nbr, nnb=self.nl.nnb,
-                                                          quiet=p.quiet, n_quiet=self.sleep[1])
+                self._dummies = self.kernels.dummies_read(
+                    nf=p.nf, n=len(p.pos), nbr=self.nl.nbr, nnb=self.nl.nnb, quiet=p.quiet, n_quiet=self.sleep[1]
+                )
         return self._dummies
 
     def _update_sleep(self, p, act):
@@ -136,19 +142,33 @@ class Stepper:
             return
         if self._near is None or len(self._near) != p.nf:
             self._near = np.zeros(p.nf, np.uint8)
-        changes, rowless = self.kernels.update_sleep(nf=p.nf, vel=p.vel, grad=p.grad, acc=p.acc, nbr=self.nl.nbr,
-                                                     nnb=self.nl.nnb, active=act, quiet=p.quiet,
-                                                     n_quiet=self.sleep[1], v_sleep=self.sleep[0], near=self._near)
+        changes, rowless = self.kernels.update_sleep(
+            nf=p.nf,
+            vel=p.vel,
+            grad=p.grad,
+            acc=p.acc,
+            nbr=self.nl.nbr,
+            nnb=self.nl.nnb,
+            active=act,
+            quiet=p.quiet,
+            n_quiet=self.sleep[1],
+            v_sleep=self.sleep[0],
+            near=self._near,
+        )
         if changes:
             self._active = None
         if rowless:
-            woke = np.flatnonzero((self.nl.nnb[:p.nf] == 0) & ~asleep_mask(p.quiet, self.sleep[1]))
+            woke = np.flatnonzero((self.nl.nnb[: p.nf] == 0) & ~asleep_mask(p.quiet, self.sleep[1]))
             self._rebuild_next = not self.nl.fill_rows(woke, p.nf)
 
     def neighbours(self, p, force=False):
         if force or self._rebuild_next or self.nl.needs_rebuild(p.pos, p.nf):
-            if self.nl.cell is not None and self.nl.n_builds % self.resort_every == 0 and len(self.nl.cell) == len(p.pos):
-                p = reorder(p, np.argsort(self.nl.cell[:p.nf], kind="stable"))
+            if (
+                self.nl.cell is not None
+                and self.nl.n_builds % self.resort_every == 0
+                and len(self.nl.cell) == len(p.pos)
+            ):
+                p = reorder(p, np.argsort(self.nl.cell[: p.nf], kind="stable"))
                 self._active = None
             asleep = NO_SLEEPERS if self.sleep is None else asleep_mask(p.quiet, self.sleep[1]).astype(np.uint8)
             (self._build or self.nl.build)(p.pos, p.nf, asleep)
@@ -167,22 +187,30 @@ class Stepper:
         the square of the clump."""
         if p.nf == 0:
             return
-        counts = self.nl.nnb[:p.nf]
+        counts = self.nl.nnb[: p.nf]
         if self.typical_row is None:
             self.typical_row = max(float(np.median(counts)), 1.0)
         i = int(np.argmax(counts))
-        self.crowded = (int(p.ids[i]), int(counts[i]), p.pos[i].copy()) if counts[i] > CROWDING_FACTOR * self.typical_row else None
+        self.crowded = (
+            (int(p.ids[i]), int(counts[i]), p.pos[i].copy()) if counts[i] > CROWDING_FACTOR * self.typical_row else None
+        )
 
     def guard(self, p):
         """The non-penetration guard of the kick-drift kernels for the walls still present."""
         # the walls present change only when walls are removed, which changes the dummy count
         if self._guard_layout != (p.nf, len(p.wall_id)):
-            key = tuple(np.unique(p.wall_id[p.nf:]).tolist())
+            key = tuple(np.unique(p.wall_id[p.nf :]).tolist())
             s = self.setup
             near = GUARD_DISTANCE * s.spacing
             width = s.scene.lattice[0] * s.spacing
-            guard = [s.span[0], s.span[1], near, near if LEFT in key else -np.inf,
-                     width - near if RIGHT in key else np.inf, s.scene.lattice[1] * s.spacing + 4 * s.spacing]
+            guard = [
+                s.span[0],
+                s.span[1],
+                near,
+                near if LEFT in key else -np.inf,
+                width - near if RIGHT in key else np.inf,
+                s.scene.lattice[1] * s.spacing + 4 * s.spacing,
+            ]
             if s.dim == 3:
                 near_y = GUARD_DISTANCE * s.spacing_y
                 guard += [near_y, s.scene.depth_m - near_y]
@@ -196,8 +224,9 @@ class Stepper:
         nu = 0.0
         if s.kin is not None:
             k = self.kernels
-            nu = (k.max_kinetic_viscosity_3d if s.dim == 3 else k.max_kinetic_viscosity_2d)(nf=p.nf, rho=p.rho,
-                                                                                             grad=p.grad, kin=s.kin)
+            nu = (k.max_kinetic_viscosity_3d if s.dim == 3 else k.max_kinetic_viscosity_2d)(
+                nf=p.nf, rho=p.rho, grad=p.grad, kin=s.kin
+            )
         c_max = c_max if p.nf else s.c_ref
         dt = min(s.h / (c_max * (1 + 0.6 * s.alpha) + u_max), 0.25 * math.sqrt(s.h / max(s.gravity, a_max)))
         if nu > 0:
@@ -216,22 +245,76 @@ class Stepper:
         k = self.kernels
         act = self.active(p)
         self.awake_steps += len(act)
-        k.extrapolate_wall_velocity_2d(pos=p.pos, vel=p.vel, rho=p.rho, dummies=self.dummies(p), nbr=nbr, nnb=nnb,
-                                       wall_id=p.wall_id, h=s.h, rho0=s.rho0)
-        k.velocity_gradient_2d(pos=p.pos, vel=p.vel, vol=self.volumes(p), active=act, nbr=nbr, nnb=nnb, h=s.h,
-                               grad=p.grad)
-        n_art = k.update_stress_2d(active=act, grad=p.grad, dt=dt, sig_s=p.sig_s, strain=p.strain, e_acc=p.e_acc,
-                                   rho=p.rho, sig_m=p.sig_m, art=p.art, c=p.c, law=s.law.arrays, qs=s.qs,
-                                   table=s.table, kin=s.kin, eps_art=s.eps_art)
-        k.extrapolate_wall_stress_2d(pos=p.pos, rho=p.rho, sig_m=p.sig_m, dummies=self.dummies(p), nbr=nbr, nnb=nnb,
-                                     h=s.h, gx=gx, gz=gz)
-        k.accelerations_2d(pos=p.pos, vel=p.vel, rho=p.rho, mass=p.mass, sig_m=p.sig_m, art=p.art, c=p.c, active=act,
-                           nbr=nbr, nnb=nnb, wall_id=p.wall_id, h=s.h, w_dp=s.w_dp, alpha=s.alpha, beta=s.beta,
-                           gx=gx, gz=gz, any_art=n_art > 0 or self._asleep_in_tension, acc=p.acc,
-                           wall_push=p.wall_push)
-        k.kick_drift_2d(active=act, dt=dt, acc=p.acc, vel=p.vel, pos=p.pos, rho=p.rho, sig_m=p.sig_m,
-                        wall_push=p.wall_push, mu_wall=s.mu_wall, depth=s.depth_drag, damping=damping,
-                        guard=self.guard(p))
+        k.extrapolate_wall_velocity_2d(
+            pos=p.pos,
+            vel=p.vel,
+            rho=p.rho,
+            dummies=self.dummies(p),
+            nbr=nbr,
+            nnb=nnb,
+            wall_id=p.wall_id,
+            h=s.h,
+            rho0=s.rho0,
+        )
+        k.velocity_gradient_2d(
+            pos=p.pos, vel=p.vel, vol=self.volumes(p), active=act, nbr=nbr, nnb=nnb, h=s.h, grad=p.grad
+        )
+        n_art = k.update_stress_2d(
+            active=act,
+            grad=p.grad,
+            dt=dt,
+            sig_s=p.sig_s,
+            strain=p.strain,
+            e_acc=p.e_acc,
+            rho=p.rho,
+            sig_m=p.sig_m,
+            art=p.art,
+            c=p.c,
+            law=s.law.arrays,
+            qs=s.qs,
+            table=s.table,
+            kin=s.kin,
+            eps_art=s.eps_art,
+        )
+        k.extrapolate_wall_stress_2d(
+            pos=p.pos, rho=p.rho, sig_m=p.sig_m, dummies=self.dummies(p), nbr=nbr, nnb=nnb, h=s.h, gx=gx, gz=gz
+        )
+        k.accelerations_2d(
+            pos=p.pos,
+            vel=p.vel,
+            rho=p.rho,
+            mass=p.mass,
+            sig_m=p.sig_m,
+            art=p.art,
+            c=p.c,
+            active=act,
+            nbr=nbr,
+            nnb=nnb,
+            wall_id=p.wall_id,
+            h=s.h,
+            w_dp=s.w_dp,
+            alpha=s.alpha,
+            beta=s.beta,
+            gx=gx,
+            gz=gz,
+            any_art=n_art > 0 or self._asleep_in_tension,
+            acc=p.acc,
+            wall_push=p.wall_push,
+        )
+        k.kick_drift_2d(
+            active=act,
+            dt=dt,
+            acc=p.acc,
+            vel=p.vel,
+            pos=p.pos,
+            rho=p.rho,
+            sig_m=p.sig_m,
+            wall_push=p.wall_push,
+            mu_wall=s.mu_wall,
+            depth=s.depth_drag,
+            damping=damping,
+            guard=self.guard(p),
+        )
         self._update_sleep(p, act)
         return p
 
@@ -242,21 +325,83 @@ class Stepper:
         k = self.kernels
         act = self.active(p)
         self.awake_steps += len(act)
-        k.extrapolate_wall_velocity_3d(pos=p.pos, vel=p.vel, rho=p.rho, dummies=self.dummies(p), nbr=nbr, nnb=nnb,
-                                       wall_id=p.wall_id, h=s.h, rho0=s.rho0)
-        k.velocity_gradient_3d(pos=p.pos, vel=p.vel, vol=self.volumes(p), active=act, nbr=nbr, nnb=nnb, h=s.h,
-                               depth=w, grad=p.grad)
-        n_art = k.update_stress_3d(active=act, grad=p.grad, dt=dt, sig_s=p.sig_s, strain=p.strain, e_acc=p.e_acc,
-                                   rho=p.rho, sig_m=p.sig_m, art=p.art, c=p.c, law=s.law.arrays, qs=s.qs,
-                                   table=s.table, kin=s.kin, eps_art=s.eps_art)
-        k.extrapolate_wall_stress_3d(pos=p.pos, rho=p.rho, sig_m=p.sig_m, dummies=self.dummies(p), nbr=nbr, nnb=nnb,
-                                     wall_id=p.wall_id, h=s.h, gx=gx, gz=gz)
-        k.accelerations_3d(pos=p.pos, vel=p.vel, rho=p.rho, mass=p.mass, sig_m=p.sig_m, art=p.art, c=p.c, active=act,
-                           nbr=nbr, nnb=nnb, wall_id=p.wall_id, h=s.h, w_dp=s.w_dp, depth=w, alpha=s.alpha,
-                           beta=s.beta, gx=gx, gz=gz, any_art=n_art > 0 or self._asleep_in_tension, acc=p.acc,
-                           wall_push=p.wall_push)
-        k.kick_drift_3d(active=act, dt=dt, acc=p.acc, vel=p.vel, pos=p.pos, wall_push=p.wall_push, mu_wall=s.mu_wall,
-                        damping=damping, guard=self.guard(p))
+        k.extrapolate_wall_velocity_3d(
+            pos=p.pos,
+            vel=p.vel,
+            rho=p.rho,
+            dummies=self.dummies(p),
+            nbr=nbr,
+            nnb=nnb,
+            wall_id=p.wall_id,
+            h=s.h,
+            rho0=s.rho0,
+        )
+        k.velocity_gradient_3d(
+            pos=p.pos, vel=p.vel, vol=self.volumes(p), active=act, nbr=nbr, nnb=nnb, h=s.h, depth=w, grad=p.grad
+        )
+        n_art = k.update_stress_3d(
+            active=act,
+            grad=p.grad,
+            dt=dt,
+            sig_s=p.sig_s,
+            strain=p.strain,
+            e_acc=p.e_acc,
+            rho=p.rho,
+            sig_m=p.sig_m,
+            art=p.art,
+            c=p.c,
+            law=s.law.arrays,
+            qs=s.qs,
+            table=s.table,
+            kin=s.kin,
+            eps_art=s.eps_art,
+        )
+        k.extrapolate_wall_stress_3d(
+            pos=p.pos,
+            rho=p.rho,
+            sig_m=p.sig_m,
+            dummies=self.dummies(p),
+            nbr=nbr,
+            nnb=nnb,
+            wall_id=p.wall_id,
+            h=s.h,
+            gx=gx,
+            gz=gz,
+        )
+        k.accelerations_3d(
+            pos=p.pos,
+            vel=p.vel,
+            rho=p.rho,
+            mass=p.mass,
+            sig_m=p.sig_m,
+            art=p.art,
+            c=p.c,
+            active=act,
+            nbr=nbr,
+            nnb=nnb,
+            wall_id=p.wall_id,
+            h=s.h,
+            w_dp=s.w_dp,
+            depth=w,
+            alpha=s.alpha,
+            beta=s.beta,
+            gx=gx,
+            gz=gz,
+            any_art=n_art > 0 or self._asleep_in_tension,
+            acc=p.acc,
+            wall_push=p.wall_push,
+        )
+        k.kick_drift_3d(
+            active=act,
+            dt=dt,
+            acc=p.acc,
+            vel=p.vel,
+            pos=p.pos,
+            wall_push=p.wall_push,
+            mu_wall=s.mu_wall,
+            damping=damping,
+            guard=self.guard(p),
+        )
         self._update_sleep(p, act)
         return p
 
@@ -272,8 +417,17 @@ class Stepper:
         s = self.setup
         out = np.empty(p.nf)
         shepard = self.kernels.shepard_density_3d if s.dim == 3 else self.kernels.shepard_density_2d
-        shepard(pos=p.pos, rho=p.rho, mass=p.mass, nf=p.nf, nbr=self.nl.nbr, nnb=self.nl.nnb, h=s.h,
-                depth=s.scene.depth_m, out=out)
+        shepard(
+            pos=p.pos,
+            rho=p.rho,
+            mass=p.mass,
+            nf=p.nf,
+            nbr=self.nl.nbr,
+            nnb=self.nl.nnb,
+            h=s.h,
+            depth=s.scene.depth_m,
+            out=out,
+        )
         act = self.active(p)
         p.rho[act] = out[act]
 
@@ -283,8 +437,10 @@ class Stepper:
         if self.dt0 is None:
             self.dt0 = dt
         if not math.isfinite(dt) or dt < DT_COLLAPSE * self.dt0:
-            raise InstabilityError(f"{stage} step {step}, t = {t:.6g} s: time step collapsed to {dt:.3g} s "
-                                   f"(first step {self.dt0:.3g} s); sound speed {p.c[:p.nf].max():.3g} m/s")
+            raise InstabilityError(
+                f"{stage} step {step}, t = {t:.6g} s: time step collapsed to {dt:.3g} s "
+                f"(first step {self.dt0:.3g} s); sound speed {p.c[: p.nf].max():.3g} m/s"
+            )
         if self.crowded is not None:
             pid, count, pos = self.crowded
             raise InstabilityError(
@@ -292,26 +448,31 @@ class Stepper:
                 f"{np.array2string(pos, precision=4)} m has {count} neighbours within the list radius, the settled "
                 f"bed's rows {self.typical_row:.0f} (more than {CROWDING_FACTOR:g} times: denser than any granular "
                 f"packing; the pairing instability). Lower sph.dt_factor (now {s.scene.sph['dt_factor']}) or raise "
-                f"sph.artificial_stress (now {s.scene.sph['artificial_stress']}).")
+                f"sph.artificial_stress (now {s.scene.sph['artificial_stress']})."
+            )
         lo_x, hi_x, lo_z, hi_z = s.bounds
         if all_sound(p.nf, p.pos, p.vel, p.sig_s, p.acc, lo_x, hi_x, lo_z, hi_z, s.u_max):
             return
         code, i = first_bad(p.nf, p.pos, p.vel, p.sig_s, p.acc, lo_x, hi_x, lo_z, hi_z, s.u_max)
         if code == 0:
             return
-        what = {1: "quasi-static stress (law update) is not finite",
-                2: "acceleration (momentum equation: stress divergence, viscosity, artificial stress) is not finite",
-                3: "velocity or position is not finite",
-                4: f"speed exceeds the runaway limit {s.u_max:.3g} m/s = {RUNAWAY_FACTOR} sqrt(2 g H0)",
-                5: f"particle left the domain x in [{lo_x:.4g}, {hi_x:.4g}] m, z in [{lo_z:.4g}, {hi_z:.4g}] m"}[code]
+        what = {
+            1: "quasi-static stress (law update) is not finite",
+            2: "acceleration (momentum equation: stress divergence, viscosity, artificial stress) is not finite",
+            3: "velocity or position is not finite",
+            4: f"speed exceeds the runaway limit {s.u_max:.3g} m/s = {RUNAWAY_FACTOR} sqrt(2 g H0)",
+            5: f"particle left the domain x in [{lo_x:.4g}, {hi_x:.4g}] m, z in [{lo_z:.4g}, {hi_z:.4g}] m",
+        }[code]
         bad = self._bad_particles(p, code)
         listed = ", ".join(str(int(p.ids[k])) for k in bad[:8]) + (" ..." if len(bad) > 8 else "")
         k = bad[0] if len(bad) else i
         raise InstabilityError(
             f"{stage} step {step}, t = {t:.6g} s, dt = {dt:.3g} s: {what}; {len(bad)} particle(s): {listed}; "
-            f"first at x = {np.array2string(p.pos[k], precision=4)} m, u = {np.array2string(p.vel[k], precision=3)} m/s, "
+            f"first at x = {np.array2string(p.pos[k], precision=4)} m, "
+            f"u = {np.array2string(p.vel[k], precision=3)} m/s, "
             f"stress = {np.array2string(p.sig_s[k], precision=3)} Pa. "
-            f"Lower sph.dt_factor (now {s.scene.sph['dt_factor']}) or check the law.")
+            f"Lower sph.dt_factor (now {s.scene.sph['dt_factor']}) or check the law."
+        )
 
     def _bad_particles(self, p, code):
         s = self.setup
@@ -323,7 +484,7 @@ class Stepper:
         if code == 3:
             return np.nonzero(~(np.isfinite(p.vel[:nf]).all(1) & np.isfinite(p.pos[:nf]).all(1)))[0]
         if code == 4:
-            return np.nonzero((p.vel[:nf] ** 2).sum(1) > s.u_max ** 2)[0]
+            return np.nonzero((p.vel[:nf] ** 2).sum(1) > s.u_max**2)[0]
         lo_x, hi_x, lo_z, hi_z = s.bounds
         x, z = p.pos[:nf, 0], p.pos[:nf, -1]
         return np.nonzero((x < lo_x) | (x > hi_x) | (z < lo_z) | (z > hi_z))[0]

@@ -6,11 +6,11 @@ left wall face is x = 0, the right x = width, the floor z = 0. ``floor_span`` sa
 runs: from the wall that stays (one-sided), centred on the column (two-sided), or under the column
 only (nothing removed).
 """
+
 import math
 
 import numpy as np
 
-from hybridgran.column.geometry import floor_span
 from hybridgran.sph.kernels.equations2d import FLOOR, LEFT, RIGHT
 
 WALL_NAMES = {"floor": FLOOR, "left": LEFT, "right": RIGHT}
@@ -39,8 +39,9 @@ def wall_particles(spacing, n_columns, wall_height, span, layers):
     nz = int(math.ceil(wall_height / spacing))
     iz = np.arange(nz)
     left = [np.column_stack([np.full(nz, -(k + 0.5) * spacing), (iz + 0.5) * spacing]) for k in range(layers)]
-    right = [np.column_stack([np.full(nz, (n_columns + k + 0.5) * spacing), (iz + 0.5) * spacing])
-             for k in range(layers)]
+    right = [
+        np.column_stack([np.full(nz, (n_columns + k + 0.5) * spacing), (iz + 0.5) * spacing]) for k in range(layers)
+    ]
     pos = np.vstack(fl + left + right)
     ids = np.concatenate([np.full(len(ix) * layers, FLOOR), np.full(nz * layers, LEFT), np.full(nz * layers, RIGHT)])
     return pos, ids.astype(np.int64)

@@ -1,5 +1,6 @@
 """Dimension-free per-step scans of the SPH state (2-D and quasi-3-D arrays alike: the last column
 of ``pos`` is the vertical): the time-step limits and the first sign of a blow-up."""
+
 import math
 
 import numba

@@ -73,6 +73,7 @@ density; below phi = PHI_MIN (0.2) it is held there. Without it the SPH volume m
 particle, and the sigma/rho^2 of its collisional pressure (p_c ~ phi gamma_dot^2), grow without bound
 and feed back into its strain rate (a runaway seen at paper resolution).
 """
+
 import math
 from typing import NamedTuple
 
@@ -89,9 +90,10 @@ N_TABLE = 41
 
 class QuasiStatic(NamedTuple):
     """Scalars of the quasi-static stress update (SI)."""
-    rho_lo: float      # law's valid bulk-density range (clamp), kg/m3
+
+    rho_lo: float  # law's valid bulk-density range (clamp), kg/m3
     rho_hi: float
-    p_floor: float     # floor of P in the shear modulus A4 P, Pa
+    p_floor: float  # floor of P in the shear modulus A4 P, Pa
     phi_critical: float
     phi_exponent: float
     rho_particle: float
@@ -101,6 +103,7 @@ class QuasiStatic(NamedTuple):
 
 class Kinetic(NamedTuple):
     """Scalars of the kinetic-theory collisional stress (SI)."""
+
     diameter: float
     restitution: float
     rho_particle: float
@@ -131,6 +134,7 @@ def elastic_moduli_table(law, rho_lo, rho_hi, n=N_TABLE):
     table[:, 1] = np.clip(table[:, 1], 0.0, 0.99 * table[:, 0])
     if not (np.all(np.isfinite(table)) and np.all(table[:, 0] > 0) and np.all(table[:, 2] > 0)):
         from hybridgran.errors import InputError
+
         raise InputError("law file: no positive small-strain moduli (A1, A4) in its valid range")
     return table, "secant fallback (median A1, A2; max A4 over the valid strain range)"
 
@@ -147,8 +151,11 @@ def moduli_at(table, qs, rho):
         k, f = n - 2, 1.0
     else:
         f = x - k
-    return ((1 - f) * table[k, 0] + f * table[k + 1, 0], (1 - f) * table[k, 1] + f * table[k + 1, 1],
-            (1 - f) * table[k, 2] + f * table[k + 1, 2])
+    return (
+        (1 - f) * table[k, 0] + f * table[k + 1, 0],
+        (1 - f) * table[k, 1] + f * table[k + 1, 1],
+        (1 - f) * table[k, 2] + f * table[k + 1, 2],
+    )
 
 
 @numba.njit(**JIT)

@@ -33,14 +33,15 @@ Equations (Monaghan 2005, Rep. Prog. Phys. 68, 1703; Bui et al. 2008):
   on the normal components; the wall-tangential shear stress and velocity are mirrored (free slip;
   Libersky et al. 1993), and the wall friction is a Coulomb impulse (:func:`kick_drift_2d`).
 """
+
 import math
 
 import numba
 import numpy as np
 
-from hybridgran.sph.kernels.constitutive import collisional_pressure_viscosity, quasi_static_update_2d
 from hybridgran.jit import JIT, PARALLEL
-from hybridgran.sph.kernels.smoothing import support_factor, w2, wendland_shape, wendland2_gradient_factor
+from hybridgran.sph.kernels.constitutive import collisional_pressure_viscosity, quasi_static_update_2d
+from hybridgran.sph.kernels.smoothing import support_factor, w2, wendland2_gradient_factor, wendland_shape
 
 FLOOR, LEFT, RIGHT = 0, 1, 2
 M_EIG_MIN = 0.2  # full support: M = I; flat free surface: M = I/2; square corner: 0.28
@@ -230,8 +231,9 @@ def update_stress_2d(active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c,
 
 
 @numba.njit(**PARALLEL)
-def accelerations_2d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_id, h, w_dp,
-                     alpha, beta, gx, gz, any_art, acc, wall_push):
+def accelerations_2d(
+    pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_id, h, w_dp, alpha, beta, gx, gz, any_art, acc, wall_push
+):
     """acc[i]: the momentum equation for the particles in ``active``; wall_push[i, w]: the wall-normal force per unit
     mass the dummies of wall w exert on i (positive = pushing into the granular domain).
     ``any_art`` False skips the artificial-stress term (no particle is in tension). Branch-free
@@ -239,7 +241,7 @@ def accelerations_2d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_
     eta2 = 0.01 * h * h
     inv_h = 1.0 / h
     f_k = wendland2_gradient_factor(h)
-    w_k = w2(0.0, h) / w_dp   # W / W(dp) = w_k t^4 (2q + 1)
+    w_k = w2(0.0, h) / w_dp  # W / W(dp) = w_k t^4 (2q + 1)
     for k_act in numba.prange(active.shape[0]):
         i = active[k_act]
         ax = gx
@@ -282,7 +284,7 @@ def accelerations_2d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_
             fz = -mass[j] * (axz * wx + azz * wz)
             ax += fx
             az += fz
-            wid = wall_id[j]   # -1 for a granular particle
+            wid = wall_id[j]  # -1 for a granular particle
             pf += fz * (wid == 0)
             pl += fx * (wid == 1)
             pr -= fx * (wid == 2)

@@ -26,15 +26,16 @@ Arrays: ``pos``/``vel`` (N, 3), ``sig_m`` (N, 6), ``art`` (N, 3) the in-plane ar
 (xx, zz, zx), ``grad`` (nf, 9) du_a/dx_b row by row, ``acc`` (nf, 3), ``wall_push`` (nf, 4) the
 normal push per unit mass of the floor, the left and right walls, and the front/back walls.
 """
+
 import math
 
 import numba
 import numpy as np
 
-from hybridgran.sph.kernels.constitutive import collisional_pressure_viscosity, quasi_static_update_3d
 from hybridgran.jit import JIT, PARALLEL
+from hybridgran.sph.kernels.constitutive import collisional_pressure_viscosity, quasi_static_update_3d
 from hybridgran.sph.kernels.neighbours import IMAGE_SHIFT, INDEX_MASK
-from hybridgran.sph.kernels.smoothing import support_factor, w3, wendland_shape, wendland3_gradient_factor
+from hybridgran.sph.kernels.smoothing import support_factor, w3, wendland3_gradient_factor, wendland_shape
 
 M_EIG_MIN = 0.2  # as in 2-D: full support M = I, a flat free surface M = diag(1, 1, 1/2)
 WALL_NORMALS = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])  # into the granular domain
@@ -145,7 +146,7 @@ def min_eig_sym3(a00, a11, a22, a01, a12, a20):
     b11 = a11 - q
     b22 = a22 - q
     p = math.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1) / 6.0)
-    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a20) + a20 * (a01 * a12 - b11 * a20))
+    det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a20) + a20 * (a01 * a12 - b11 * a20)
     r = min(max(det / (2.0 * p * p * p), -1.0), 1.0)
     phi = math.acos(r) / 3.0
     return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
@@ -244,8 +245,12 @@ def strain_rate_sq_3d(grad, i):
     d01 = 0.5 * (grad[i, 1] + grad[i, 3])
     d12 = 0.5 * (grad[i, 5] + grad[i, 7])
     d20 = 0.5 * (grad[i, 6] + grad[i, 2])
-    dd = ((grad[i, 0] - tr) ** 2 + (grad[i, 4] - tr) ** 2 + (grad[i, 8] - tr) ** 2
-          + 2.0 * (d01 * d01 + d12 * d12 + d20 * d20))
+    dd = (
+        (grad[i, 0] - tr) ** 2
+        + (grad[i, 4] - tr) ** 2
+        + (grad[i, 8] - tr) ** 2
+        + 2.0 * (d01 * d01 + d12 * d12 + d20 * d20)
+    )
     return tr, dd
 
 
@@ -294,15 +299,36 @@ def update_stress_3d(active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c,
 
 
 @numba.njit(**PARALLEL)
-def accelerations_3d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_id, h, w_dp, depth,
-                     alpha, beta, gx, gz, any_art, acc, wall_push):
+def accelerations_3d(
+    pos,
+    vel,
+    rho,
+    mass,
+    sig_m,
+    art,
+    c,
+    active,
+    nbr,
+    nnb,
+    wall_id,
+    h,
+    w_dp,
+    depth,
+    alpha,
+    beta,
+    gx,
+    gz,
+    any_art,
+    acc,
+    wall_push,
+):
     """acc[i]: the momentum equation for the particles in ``active``, mirror images included; wall_push[i]: the normal
     push per unit mass of the floor, left, right and front/back walls on i. Branch-free over the
     table (module docstring): the viscosity's approach test and the wall bookkeeping are products."""
     eta2 = 0.01 * h * h
     inv_h = 1.0 / h
     f_k = wendland3_gradient_factor(h)
-    w_k = w3(0.0, h) / w_dp   # W / W(dp) = w_k t^4 (2q + 1)
+    w_k = w3(0.0, h) / w_dp  # W / W(dp) = w_k t^4 (2q + 1)
     for k_act in numba.prange(active.shape[0]):
         i = active[k_act]
         a0 = gx
@@ -366,7 +392,7 @@ def accelerations_3d(pos, vel, rho, mass, sig_m, art, c, active, nbr, nnb, wall_
             a0 += f0
             a1 += f1
             a2 += f2
-            wid = wall_id[j]   # -1 for a granular particle
+            wid = wall_id[j]  # -1 for a granular particle
             pf += f2 * (wid == 0)
             pl += f0 * (wid == 1)
             pr -= f0 * (wid == 2)
@@ -481,7 +507,9 @@ def shepard_density_3d(pos, rho, mass, nf, nbr, nnb, h, depth, out):
             e = nbr[i, k]
             j = e & INDEX_MASK
             dy = pos[i, 1] - image_y(pos[j, 1], e >> IMAGE_SHIFT, depth)
-            wv = w0 * wendland_shape(math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + dy * dy + (pos[i, 2] - pos[j, 2]) ** 2) * inv_h)
+            wv = w0 * wendland_shape(
+                math.sqrt((pos[i, 0] - pos[j, 0]) ** 2 + dy * dy + (pos[i, 2] - pos[j, 2]) ** 2) * inv_h
+            )
             num += mass[j] * wv
             den += mass[j] / rho[j] * wv
         out[i] = num / den

@@ -23,6 +23,7 @@ kernel) with image 0 the point itself, 1 its mirror y -> -y, 2 its mirror y -> 2
 only if its 3-D distance is within the list radius (a particle's own mirrors included).
 Dummy rows hold direct moving neighbours only.
 """
+
 import math
 
 import numba
@@ -34,7 +35,7 @@ from hybridgran.jit import JIT, PARALLEL
 # (5.4e8 particles; scenes are capped at 5e6) and 2 bits of image
 IMAGE_SHIFT = 29
 INDEX_MASK = (1 << IMAGE_SHIFT) - 1
-CELL_SPLIT = 2   # cells per list radius
+CELL_SPLIT = 2  # cells per list radius
 
 
 @numba.njit(**JIT)
@@ -183,8 +184,23 @@ def rows_cover(rows, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr
         marks = stamp[c]
         for t in range(c, rows.shape[0], n_chunks):
             # marks[0] keeps the last mark used: never cleared
-            if not _row_covers(rows[t], marks[0] + t + 1, marks, pos, n_moving, cell, start, order, ncx, ncz, r2,
-                               depth, nbr, nnb, scratch[c]):
+            if not _row_covers(
+                rows[t],
+                marks[0] + t + 1,
+                marks,
+                pos,
+                n_moving,
+                cell,
+                start,
+                order,
+                ncx,
+                ncz,
+                r2,
+                depth,
+                nbr,
+                nnb,
+                scratch[c],
+            ):
                 covered[c] = False
                 break
         marks[0] += rows.shape[0]
@@ -209,7 +225,7 @@ def _row_covers(i, mark, marks, pos, n_moving, cell, start, order, ncx, ncz, r2,
 
 
 NO_SLEEPERS = np.zeros(0, np.uint8)
-FAST_FRACTION = 0.25   # past this share of particles moved more than half the skin, rebuild outright
+FAST_FRACTION = 0.25  # past this share of particles moved more than half the skin, rebuild outright
 
 
 class NeighbourList:
@@ -226,7 +242,7 @@ class NeighbourList:
         self.anchor = None
         self.n_builds = 0
         self.cell = None
-        self._stamp = None   # per-chunk marks of the rows rows_cover checks (kept between calls, never cleared)
+        self._stamp = None  # per-chunk marks of the rows rows_cover checks (kept between calls, never cleared)
 
     @property
     def r_list(self):
@@ -241,12 +257,13 @@ class NeighbourList:
             if self.nbr is None or self.nbr.shape != (n, self.capacity):
                 self.nbr = np.empty((n, self.capacity), np.int32)
                 self.nnb = np.empty(n, np.int64)
-            most = fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, self.r_list, self.mirror_depth, asleep,
-                                   self.nbr, self.nnb)
+            most = fill_neighbours(
+                pos, n_moving, cell, start, order, ncx, ncz, self.r_list, self.mirror_depth, asleep, self.nbr, self.nnb
+            )
             if most <= self.capacity:
                 break
             self.capacity = int(most * 1.25) + 4
-        self.built = pos.copy()              # the positions of this build (rows filled later use them)
+        self.built = pos.copy()  # the positions of this build (rows filled later use them)
         self.anchor = self.built[:n_moving]
         self.cell = cell
         self._bins = (cell, start, order, ncx, ncz)
@@ -257,8 +274,9 @@ class NeighbourList:
         """Give the rows ``rows`` (left empty for sleepers) their entries as of the last build, so the
         table stays valid as a whole; False if one overflows the capacity (then rebuild)."""
         cell, start, order, ncx, ncz = self._bins
-        most = fill_rows(rows, self.built, n_moving, cell, start, order, ncx, ncz, self.r_list, self.mirror_depth,
-                         self.nbr, self.nnb)
+        most = fill_rows(
+            rows, self.built, n_moving, cell, start, order, ncx, ncz, self.r_list, self.mirror_depth, self.nbr, self.nnb
+        )
         return most <= self.capacity
 
     def needs_rebuild(self, pos, n_moving):
@@ -280,10 +298,20 @@ class NeighbourList:
         if len(fast) == 0:
             return True
         chunks = numba.get_num_threads()
-        if self._stamp is None or self._stamp.shape != (chunks, 3 * len(pos) + 1) or self._stamp[:, 0].max() > 2 ** 60:
+        if self._stamp is None or self._stamp.shape != (chunks, 3 * len(pos) + 1) or self._stamp[:, 0].max() > 2**60:
             self._stamp = np.zeros((chunks, 3 * len(pos) + 1), np.int64)
-        return rows_cover(fast, pos, n_moving, *self._bin(pos), self.r_support ** 2, self.mirror_depth,
-                          self.nbr, self.nnb, self._stamp, np.empty((chunks, self.capacity), np.int32))
+        return rows_cover(
+            fast,
+            pos,
+            n_moving,
+            *self._bin(pos),
+            self.r_support**2,
+            self.mirror_depth,
+            self.nbr,
+            self.nnb,
+            self._stamp,
+            np.empty((chunks, self.capacity), np.int32),
+        )
 
     def _bin(self, pos):
         """(cell, start, order, ncx, ncz): the points binned in the x-z plane into cells of r_list / CELL_SPLIT."""

@@ -15,6 +15,7 @@ awake neighbour are not extrapolated (:func:`dummies_read`). v_s defaults to 1 m
 which every particle moved that fast would hold a kinetic energy of v_s^2 / (2 g dz) ~ 5e-6 of the
 potential energy released by a mean drop dz of 10 mm, 20 times below the at-rest criterion (1e-4).
 """
+
 import numba
 import numpy as np
 

@@ -9,6 +9,7 @@ neighbour numbers used here (h = hfac * spacing, hfac ~ 1.3). The dimension is a
 ``w2``/``dw2`` for 2-D plane strain, ``w3``/``dw3`` for quasi-3-D; the pair loops use the
 branch-free form (dW/dr)/r = k t^3, t = max(1 - q/2, 0) (:func:`support_factor`).
 """
+
 import math
 
 import numba
@@ -55,7 +56,7 @@ def dw3(r, h):
     if q >= 2.0:
         return 0.0
     t = 1.0 - 0.5 * q
-    return -5.0 * 21.0 / (16.0 * math.pi * h ** 4) * q * t * t * t
+    return -5.0 * 21.0 / (16.0 * math.pi * h**4) * q * t * t * t
 
 
 @numba.njit(**JIT)
@@ -80,10 +81,10 @@ def support_factor(rr2, inv_h):
 @numba.njit(**JIT)
 def wendland3_gradient_factor(h):
     """k with (dW/dr) / r = k t^3 for the 3-D Wendland C2, t = 1 - q/2 (1/m^5)."""
-    return -5.0 * 21.0 / (16.0 * math.pi * h ** 5)
+    return -5.0 * 21.0 / (16.0 * math.pi * h**5)
 
 
 @numba.njit(**JIT)
 def wendland2_gradient_factor(h):
     """k with (dW/dr) / r = k t^3 for the 2-D Wendland C2, t = 1 - q/2 (1/m^4)."""
-    return -5.0 * 7.0 / (4.0 * math.pi * h ** 4)
+    return -5.0 * 7.0 / (4.0 * math.pi * h**4)
