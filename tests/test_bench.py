@@ -158,7 +158,7 @@ def test_unknown_suite_and_section_are_input_errors(tmp_path):
 
 
 def test_synthetic_dump_series_is_read_by_the_post_processor(tmp_path):
-    from hybridgran.bench.perf import write_dump_series
+    from hybridgran.bench.memory import write_dump_series
     from hybridgran.dem.cellstate import Cell
     from hybridgran.dem.postprocess import postprocess_dumps
 
@@ -204,7 +204,7 @@ def test_pair_counts_of_ours_and_of_the_peer_are_the_same_definition():
     from types import SimpleNamespace
 
     from hybridgran.bench.peer_case import pairs_within
-    from hybridgran.bench.perf import pairs_in_support
+    from hybridgran.bench.throughput import pairs_in_support
 
     rng = np.random.default_rng(3)
     h, n_moving = 0.01, 60

@@ -20,7 +20,9 @@ from hybridgran import cli
 from hybridgran.cli.report import add_cli
 from hybridgran.column.experiments import PAPER_ANGLE_OF_REPOSE_DEG, final_height_scaling, runout_scaling
 from hybridgran.errors import InputError
-from hybridgran.reporting.html import build_report, load_run, profile_difference, report_warnings
+from hybridgran.io.runfolder import load_run
+from hybridgran.reporting.compare import profile_difference, report_warnings
+from hybridgran.reporting.html import build_report
 
 W0, H0 = 0.08, 0.06  # one-sided column: L0 = W0, a = 0.75
 

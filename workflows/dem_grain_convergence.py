@@ -26,7 +26,7 @@ import numpy as np
 
 from hybridgran.dem.collapse import run_crosscheck
 from hybridgran.io.files import read_csv, write_csv, write_json
-from hybridgran.reporting.html import profile_difference
+from hybridgran.reporting.compare import profile_difference
 
 DEFAULT_DIAMETERS = (2.0e-3, 1.5e-3, 1.0e-3)
 # smoke: a 16 x 12 mm column of 2.5 and 2 mm grains (about 60 grains), for the test suite

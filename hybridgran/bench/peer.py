@@ -14,7 +14,7 @@ solver, and are timed from the end of the first timed step to the end of the las
 callback), so neither the compile, nor ``solve()``'s initial acceleration evaluation and output, are
 in the time.
 
-Pair interactions per step are counted as for our solver (:func:`hybridgran.bench.perf.pairs_in_support`):
+Pair interactions per step are counted as for our solver (:func:`hybridgran.bench.throughput.pairs_in_support`):
 pairs of a fluid (moving) particle with any other particle, fluid or boundary, closer than the
 kernel support 2h (strictly), on the state at the end of the timed steps, counted once per step
 whatever the number of passes the scheme makes (PySPH's EPEC integrator evaluates twice a step; the

@@ -9,7 +9,7 @@ import time
 
 def pairs_within(points, n_moving, support):
     """Pairs (i < n_moving, j != i any) of ``points`` (N, d) closer than ``support`` (strictly): the
-    definition of :func:`hybridgran.bench.perf.pairs_in_support`, here without a neighbour table (this
+    definition of :func:`hybridgran.bench.throughput.pairs_in_support`, here without a neighbour table (this
     runs inside the PySPH interpreter, so numpy and scipy only)."""
     import numpy as np
     from scipy.spatial import cKDTree

@@ -1,4 +1,4 @@
-"""``python -m hybridgran.bench.probe FUNCTION JSON``: run one measurement of :mod:`hybridgran.bench.perf`
+"""``python -m hybridgran.bench.probe FUNCTION JSON``: run one measurement of :mod:`hybridgran.bench.memory`
 (``memory_probe``, ``postprocess_probe``) in a process of its own, with the keyword arguments JSON,
 and print its result as one line ``BENCH-RESULT <json>`` (a fresh process: its peak memory is the
 measurement's alone)."""
@@ -14,9 +14,9 @@ def main(argv=None):
     function, kwargs = sys.argv[1:] if argv is None else argv
     if function not in PROBES:
         raise SystemExit(f"unknown probe {function!r}; one of {', '.join(PROBES)}")
-    from hybridgran.bench import perf
+    from hybridgran.bench import memory
 
-    out = getattr(perf, function)(**json.loads(kwargs))
+    out = getattr(memory, function)(**json.loads(kwargs))
     print(RESULT_PREFIX + json.dumps(out))
     return 0
 

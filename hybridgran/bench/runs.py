@@ -30,6 +30,8 @@ import numpy as np
 
 from hybridgran.io.files import read_csv, read_json, write_json
 
+# the outputs a timing or memory measurement switches off
+QUIET_OUTPUT = {"output.vtu": False, "output.figures": False, "sph.checkpoint_every": 0}
 ERROR_KEYS = ("err_runout_rel", "err_height_rel", "err_angle_deg", "err_profile_l2")
 REPEAT_STUDY = "reference repeat"  # bench rows of the finest run repeated from perturbed starts
 # Repeats start from the lattice displaced by up to +-REPEAT_DISORDER/2 spacings (a perturbation far
@@ -273,7 +275,7 @@ def profile_l2(x, h, x_ref, h_ref, h0):
     """L2 profile difference normalised by H0 through the report's definition (one definition for the
     report and the benchmark). None and a reason when hybridgran.reporting.html does not provide it yet."""
     try:
-        from hybridgran.reporting.html import profile_difference
+        from hybridgran.reporting.compare import profile_difference
     except ImportError as exc:
         return None, f"hybridgran.reporting.html.profile_difference unavailable ({exc})"
     value = profile_difference(np.asarray(x), np.asarray(h), np.asarray(x_ref), np.asarray(h_ref), h0)

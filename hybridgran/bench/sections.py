@@ -10,7 +10,7 @@ from hybridgran.bench.specs import PLANE, QUIET, TOLERANCE
 
 
 def throughput(ctx):
-    from hybridgran.bench.perf import sph_throughput
+    from hybridgran.bench.throughput import sph_throughput
 
     s = ctx.suite
     out = {"sizes": []}
@@ -39,7 +39,7 @@ def throughput(ctx):
 
 
 def memory(ctx):
-    from hybridgran.bench.perf import MIN_3D_PARTICLES, postprocess_memory, sph_memory
+    from hybridgran.bench.memory import MIN_3D_PARTICLES, postprocess_memory, sph_memory
 
     s = ctx.suite
     out = {}
@@ -56,7 +56,7 @@ def memory(ctx):
 
 
 def dem_overhead(ctx):
-    from hybridgran.bench.perf import dem_overhead as measure
+    from hybridgran.bench.dem_overhead import dem_overhead as measure
 
     s = ctx.suite
     if not s.dem_overhead:

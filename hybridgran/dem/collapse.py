@@ -4,11 +4,8 @@ LIGGGHTS, written in the SPH collapse's formats by :mod:`hybridgran.column.outpu
 Grain scale. 200 um beads in the 80 x 59 x 5 mm bed are about 3.4 million grains; the cross-check
 uses scaled-up grains (``[dem] grain_diameter_m``) with the materials file's density, contact
 constants and size spread (a coarse-grained DEM). Every output states the grain size and count.
-``workflows/dem_grain_convergence.py`` measured, on the half-size bed (LIGGGHTS, 2 / 1.5 / 1 mm,
-679 / 1,717 / 6,098 grains, 15 / 20 / 29 grains high): the final profile h/H0(x/L0) changes by
-0.057 then 0.027 H0 (L2), the front where h = 10 % H0 stays at 1.5 L0 within 4 %; the angle of
-repose still falls (35 -> 32 deg) as the depth holds more grains (2.5 -> 5), and the 2 %-of-H0
-runout keeps growing, since 2 % of H0 is less than one grain until H0/d > 50 (any grain extends it).
+How the deposit converges with the grain size is measured by ``workflows/dem_grain_convergence.py``
+(numbers in docs/measurements.md).
 
 The contact-model mapping between the engines is documented in :mod:`hybridgran.engines.liggghts`.
 
@@ -20,8 +17,8 @@ Presets (scene overrides applied under the user's ``--set``):
 
 * ``quick``: the scene at half size (column and floor; the same aspect ratio and 5 mm channel) with
   1.5 mm grains: the paper bed becomes 40 x 29.5 mm, about 1,750 grains, 20 grains high and 3.3
-  across the depth; one to three minutes on 2 cores. (2 mm grains, 2.5 across the depth, jam: the
-  full-size bed stood as a cliff held by the front and back walls in LAMMPS.)
+  across the depth; one to three minutes on 2 cores (2 mm grains, 2.5 across the depth, jam between
+  the front and back walls).
 * ``full``: the converged grain size, :data:`FULL_GRAIN_DIAMETER_M` (about 25,000 grains on the
   paper bed), run from ``workflows/dem_collapse_converged.py``.
 

@@ -1,6 +1,8 @@
 """The SPH collapse run: form the bed by settling with all walls, remove the walls named by the scene
 at t = 0, integrate until the deposit is at rest or t_end (:class:`Run`). Python owns the loop, the
 outputs, the checkpoints and the progress bar; :class:`hybridgran.sph.stepper.Stepper` one step.
+Over 400 lines because a checkpoint is the Run's whole state: writing and restoring it stay beside
+the attributes they must cover.
 """
 
 import math

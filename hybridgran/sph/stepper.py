@@ -14,6 +14,9 @@ One step (symplectic Euler, stress updated with the newest velocity):
 Time step, recomputed every step:
   dt = C min( h / (c_max (1 + 0.6 alpha) + |u|_max),  sqrt(h / max(g, |a|_max)) / 4,  h^2 / (8 nu_max) )
 with c = sqrt(max(A1, A4 P) / rho_b) from the law's stiffness (Monaghan 1992; Morris et al. 1997).
+
+Over 400 lines because the step is one sequence: its kernels must run in the order above (the
+stable velocity-stress coupling), and the blow-up checks read the arrays of that same step.
 """
 
 import math
@@ -39,7 +42,7 @@ CROWDING_FACTOR = 4.0  # a neighbour row this many times the settled bed's: part
 
 class KernelTimer:
     """Exclusive wall time per name of the calls it wraps (a wrapped call inside another is not
-    counted twice): the step breakdown of :mod:`hybridgran.bench.perf`, through :meth:`Stepper.time_kernels`."""
+    counted twice): the step breakdown of :mod:`hybridgran.bench.throughput`, through :meth:`Stepper.time_kernels`."""
 
     def __init__(self):
         self.spent = {}  # name: s
