@@ -27,3 +27,14 @@ def test_bad_materials_name_the_field(tmp_path, edit, match):
     path.write_text(edit(text))
     with pytest.raises(InputError, match=match):
         load(path)
+
+
+def test_provenance_names_packaged_files_the_same_on_every_machine(tmp_path):
+    from hybridgran.config.materials import load_materials
+
+    assert load_materials().as_dict()["source"] == "hybridgran/data/materials/glass_beads.toml"
+    mine = tmp_path / "mine.toml"
+    mine.write_text(
+        (tmp_path.parent / "x").as_posix() and load_materials().source and open(load_materials().source).read()
+    )
+    assert load_materials(mine).as_dict()["source"] == str(mine)

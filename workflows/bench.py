@@ -4,8 +4,8 @@ beside it (not a hybridgran dependency) and a converged DEM run as the SPH's ref
     python workflows/bench.py --out runs/bench-full                       # the full suite (~1 h, 2 cores)
     python workflows/bench.py --out runs/bench-full --install-pysph .bench-pysph
     python workflows/bench.py --out runs/bench-full --dem-reference runs/dem_full/lammps_one-sided
-    python workflows/bench.py --suite quick --out /tmp/bench-quick         # ~3 min
-    python workflows/bench.py --smoke --out /tmp/bench-smoke               # seconds (tests)
+    python workflows/bench.py --suite quick --out bench-quick         # ~3 min
+    python workflows/bench.py --smoke --out bench-smoke               # seconds (tests)
 
 ``--install-pysph DIR`` makes a virtual environment in DIR with ``pip install pysph==1.0b2`` (built from
 its sdist; minutes) and points the bench at it through ``HYBRIDGRAN_PYSPH_PYTHON``; if the build fails

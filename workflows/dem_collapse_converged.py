@@ -7,7 +7,7 @@ scene, then writes the comparison report (``hybridgran report``) of all runs.
     python workflows/dem_collapse_converged.py --out runs/dem_full --np 2
     python workflows/dem_collapse_converged.py --out runs/dem_full --scenes one-sided two-sided \\
         --sph runs/sph_one_sided
-    python workflows/dem_collapse_converged.py --smoke --out /tmp/dem_full     # tiny, seconds
+    python workflows/dem_collapse_converged.py --smoke --out dem_full     # tiny, seconds
 
 OUT/<engine>_<scene>/ holds each cross-check (summary.json, profiles.csv, VTU, figures, dumps);
 OUT/report/report.html the comparison; OUT/dem_full.json the table printed at the end. The paper

@@ -9,7 +9,7 @@ Every line and figure states the grain size and the grain count.
 
     python workflows/dem_grain_convergence.py --out runs/dem_convergence   # half-size bed: 2, 1.5, 1 mm
     python workflows/dem_grain_convergence.py --preset full --diameters 1.5e-3 1e-3 --np 2 --out ...
-    python workflows/dem_grain_convergence.py --smoke --out /tmp/conv        # seconds
+    python workflows/dem_grain_convergence.py --smoke --out conv        # seconds
 
 The bed is the scene as the preset runs it: ``quick`` (default) at half size (40 x 29.5 x 5 mm for
 the paper bed: H0/d = 15-30 and 2.5-5 grains across the depth for 2-1 mm grains), ``full`` at full

@@ -23,7 +23,7 @@ unsuffixed columns dimensionless), aspect_ratio.json (rows, fitted exponents, so
 aspect_ratio.png (runout and H∞ against a with the experiment curves), aspect_ratio.md (tables).
 
     python workflows/sph_aspect_ratio.py --out docs/aspect_ratio            # ~10 min on 2 cores
-    python workflows/sph_aspect_ratio.py --out /tmp/a --smoke               # coarse and short (tests)
+    python workflows/sph_aspect_ratio.py --out a --smoke               # coarse and short (tests)
 """
 
 import argparse

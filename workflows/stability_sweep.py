@@ -7,7 +7,7 @@ is installed, else a process pool.
 
     python workflows/stability_sweep.py --out runs/stability                 # the full sweep
     python workflows/stability_sweep.py --out runs/stability --scheduler tcp://head:8786
-    python workflows/stability_sweep.py --smoke --out /tmp/stability          # 4 tiny cases
+    python workflows/stability_sweep.py --smoke --out stability          # 4 tiny cases
 
 Writes OUT/stability.json (cases, counts, margin of the default dt factor), OUT/stability.csv and
 OUT/stability_map.png.

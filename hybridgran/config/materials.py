@@ -10,6 +10,7 @@ from importlib import resources
 from pathlib import Path
 
 from hybridgran.config.schema import Field, read_toml, validate
+from hybridgran.io.files import provenance_path
 
 SCHEMA = {
     "particle.diameter_m": Field(float, lo=0.0, lo_open=True, hi=0.1, help="mean grain diameter"),
@@ -54,7 +55,10 @@ class Materials:
         return math.pi * 0.5 * d * math.sqrt(self.density_kgm3 / self.shear_modulus_Pa) / (0.1631 * nu + 0.8766)
 
     def as_dict(self):
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        """The values for a run's provenance (``source`` as :func:`~hybridgran.io.files.provenance_path`)."""
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out["source"] = provenance_path(self.source)
+        return out
 
 
 def load_materials(path=None):

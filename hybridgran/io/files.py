@@ -10,6 +10,16 @@ from pathlib import Path
 import numpy as np
 
 
+def provenance_path(path):
+    """``path`` as a run's provenance records it: a file shipped with the package as
+    ``hybridgran/<path inside the package>`` (the same on every machine), any other file as given."""
+    package = Path(__file__).resolve().parents[1]
+    try:
+        return "hybridgran/" + Path(path).resolve().relative_to(package).as_posix()
+    except ValueError:
+        return str(path)
+
+
 @contextmanager
 def atomic_path(path):
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds."""

@@ -15,7 +15,7 @@ Equations (Monaghan 2005, Rep. Prog. Phys. 68, 1703; Bui et al. 2008):
 
 * momentum, eqs 10-12 with the paper's (1 - eps)/rho_b read as 1/rho_b: rho_b is the bulk density,
   so -(1/rho_b) div(sigma) is the force on the bulk per unit mass; the factor (1 - eps) would count
-  the solid fraction twice (physics wins, DIGEST):
+  the solid fraction twice:
       du_i/dt = -sum_j m_j (sigma_i/rho_i^2 + sigma_j/rho_j^2 + Pi_ij I + R_ij f_ij^4) . grad_i W_ij + g
 * continuity, eq 13 in Lagrangian form  d rho_i/dt = -rho_i tr(L_i)  (particle mass fixed);
 * velocity gradient with the kernel-gradient correction of Bonet & Lok (1999, CMAME 180, 97):
