@@ -45,6 +45,7 @@ def lattice(nx, ny, nz, s, sy):
     return np.column_stack([(ix.ravel() + 0.5) * s, (iy.ravel() + 0.5) * sy, (iz.ravel() + 0.5) * s])
 
 
+@pytest.mark.needs_jit
 def test_mirror_neighbours_match_brute_force():
     rng = np.random.default_rng(3)
     depth, r_list = 5e-3, 3e-3
@@ -75,6 +76,7 @@ def _pairs_within(pos, r, depth, n_moving):
     return out
 
 
+@pytest.mark.needs_jit
 @pytest.mark.parametrize("stream", [True, False])
 def test_exact_validity_check_keeps_a_table_only_while_it_covers_every_pair(stream):
     """Past the two-largest-displacement bound the table is kept only if no pair within the support
@@ -293,6 +295,7 @@ def interior(run, margin=3):
     return (x > margin * s) & (x < width - margin * s) & (z > margin * s) & (z < top - margin * s), z, top
 
 
+@pytest.mark.needs_jit
 def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest():
     run = settled(0.0)
     sel, z, top = interior(run)
@@ -306,6 +309,7 @@ def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest():
     assert np.abs(run.p.vel[: run.p.nf]).max() < 1e-3  # m/s; free fall over 0.02 s: 0.2 m/s
 
 
+@pytest.mark.needs_jit
 def test_front_and_back_walls_give_janssen_screening():
     """The wall friction acting on the mirrors' push screens the weight as in a silo:
     sigma_zz = rho g lam (1 - exp(-(H - z)/lam)), lam = W / (2 mu_w K), K = sigma_yy/sigma_zz
@@ -323,6 +327,7 @@ def test_front_and_back_walls_give_janssen_screening():
     assert np.median(szz[deep] / (p.rho[: p.nf].mean() * 9.81 * (top - z[deep]))) < 0.6  # screened
 
 
+@pytest.mark.needs_jit
 def test_two_sided_collapse_stays_symmetric():
     sc = load_scene(
         "two-sided",
@@ -347,6 +352,7 @@ def test_two_sided_collapse_stays_symmetric():
     assert np.abs(x).max() > 0.5 * sc.lattice[0] * sc.spacing_m + sc.spacing_m  # it did spread
 
 
+@pytest.mark.needs_jit
 def test_support_wider_than_the_channel_is_refused():
     with pytest.raises(InputError, match="sph.depth_layers"):
         load_scene("one-sided", {"physics.dimension": 3, "sph.spacing_m": 0.004})
