@@ -103,7 +103,7 @@ def test_decks_scenes_and_the_default_law_are_installed_files(installed, tmp_pat
     venv, env = installed
     probe = (
         "import json, hybridgran\n"
-        "from hybridgran.engines.lammps import DECK_DIR, deck_path\n"
+        "from hybridgran.engines import DECK_DIR, deck_path\n"
         "from hybridgran.constitutive.lawfile import default_law_path\n"
         "from hybridgran.config.scene import builtin_scenes\n"
         "print(json.dumps({'package': hybridgran.__file__, 'deck': str(deck_path('shear_cell.in')),\n"
