@@ -9,7 +9,8 @@ Protocol (paper section 2.1, our choices documented in the README):
   constant normal stress sigmaN; gravity off during the test, so the cell is homogeneous);
 - oedometric compression (stress ramped to sigmaN), then the top plate moved at +Vs (loading) and
   reversed at -Vs (unloading).
-Strain is measured from the first dumped state (the settled bed) and the stress fitted is
+Strain is measured from the first dumped state (the settled bed), from the displacements of the cell's
+face grains that the deck follows at every DEM step (strain.txt), and the stress fitted is
 sigma - sigma0 with sigma0 the geostatic stress of that state, both in the measurement cell.
 """
 
@@ -127,6 +128,7 @@ def shear_packing(preset, materials, seed, removal, settled_data, out_dir, nproc
         dtfac=preset.dt_factor,
         nstates=preset.nstates,
         ncomp=max(10, preset.nstates // 3),
+        cellh=preset.cell_height_d,
         inputs=engines.DECK_DIR,
         datafile=Path(settled_data).resolve(),
         outdir=".",
@@ -159,30 +161,52 @@ def _run_once(deck, variables, out_dir, product, nprocs, progress):
     return wall
 
 
-def measurement_cell(geometry, preset, materials):
-    """The default measurement cell: full periodic x-y extent, cell_height_d grains high, centred in the gap."""
+def measurement_cell(geometry):
+    """The measurement cell the deck tracks: full periodic x-y extent, its z faces from geometry.txt."""
     from hybridgran.dem.cellstate import Cell
 
-    zc = 0.5 * (geometry["zb"] + geometry["zt"])
-    half = 0.5 * preset.cell_height_d * materials.diameter_m
-    if 2 * half >= geometry["gap"]:
-        raise InputError(f"measurement cell height {2 * half:.3g} m does not fit the gap {geometry['gap']:.3g} m")
-    return Cell(np.array([0.0, 0.0, zc - half]), np.array([geometry["Lx"], geometry["Ly"], zc + half]))
+    if geometry["czhi"] - geometry["czlo"] >= geometry["gap"]:
+        raise InputError(
+            f"measurement cell height {geometry['czhi'] - geometry['czlo']:.3g} m does not fit "
+            f"the gap {geometry['gap']:.3g} m"
+        )
+    return Cell(np.array([0.0, 0.0, geometry["czlo"]]), np.array([geometry["Lx"], geometry["Ly"], geometry["czhi"]]))
 
 
-def states_of_packing(name, run_dir, preset, materials):
-    """Post-process one packing's dumps: per-state strain, stress - sigma0, density, A's, branches."""
+def deck_strains(path, steps):
+    """(len(steps), 6) cell strains from the deck's strain.txt at ``steps``, relative to steps[0].
+
+    The deck writes the strain (order STRAIN_COLUMNS, compressive positive) from the face grains'
+    displacements at every dump step; a step written twice (at a run boundary) holds the same state.
+    """
+    table = np.loadtxt(path, comments="#", ndmin=2)
+    by_step = {int(row[0]): row[1:7] for row in table}
+    missing = [int(s) for s in steps if int(s) not in by_step]
+    if missing:
+        raise InputError(f"{path}: no strain at the dumped timesteps {missing[:10]}")
+    strain = np.array([by_step[int(s)] for s in steps])
+    return strain - strain[0]
+
+
+def states_of_packing(name, run_dir, preset):
+    """One packing's states: strain from the deck's strain.txt (exact to the DEM step), stress - sigma0 and
+    density from the dumps (eq 7, the post-processor), A's, branches."""
     from hybridgran.constitutive.fit import solve_states
     from hybridgran.dem.postprocess import postprocess_dumps
 
-    geometry = engines.read_status(run_dir / "geometry.txt")  # dt, Lx, Ly, zb, zt, gap, stage start steps
-    cell = measurement_cell(geometry, preset, materials)
+    geometry = engines.read_status(run_dir / "geometry.txt")  # dt, Lx, Ly, zb, zt, gap, cell, stage start steps
     postprocess_dumps(
-        run_dir / "atoms.dump", run_dir / "contacts.dump", cell, run_dir / "post", dt=geometry["dt"], progress=False
+        run_dir / "atoms.dump",
+        run_dir / "contacts.dump",
+        measurement_cell(geometry),
+        run_dir / "post",
+        face_width=geometry["facew"],
+        dt=geometry["dt"],
+        progress=False,
     )
-    cs = read_csv(run_dir / "post" / "cell_states.csv")
+    cs = read_csv(run_dir / "post" / "cell_states.csv")  # its strains: dump-integrated, kept for comparison
     step = cs["timestep"]
-    strain = np.column_stack([cs[c] for c in STRAIN_COLUMNS])
+    strain = deck_strains(run_dir / "strain.txt", step)
     stress_total = np.column_stack([cs[c] for c in STRESS_COLUMNS])
     sigma0 = stress_total[0]
     stress = stress_total - sigma0
@@ -211,7 +235,7 @@ def states_of_packing(name, run_dir, preset, materials):
         "time_s": (step - step[0]) * geometry["dt"],
         "shear_disp_m": shear_disp,
     }
-    rows.update({c: cs[c] for c in STRAIN_COLUMNS})
+    rows.update({c: strain[:, i] for i, c in enumerate(STRAIN_COLUMNS)})
     rows.update({c: stress[:, i] for i, c in enumerate(STRESS_COLUMNS)})
     rows.update({"s0" + c[1:]: np.full(n, sigma0[i]) for i, c in enumerate(STRESS_COLUMNS)})
     rows["bulk_density_kgm3"] = cs["bulk_density_kgm3"]
@@ -300,7 +324,7 @@ def calibrate(
 
     tables, per_packing = [], {}
     for name in packings:
-        rows, geometry, stress_total = states_of_packing(name, out_dir / name, cfg, materials)
+        rows, geometry, stress_total = states_of_packing(name, out_dir / name, cfg)
         tables.append(rows)
         per_packing[name] = _packing_summary(rows, geometry, stress_total, cfg, materials)
     states = _concat(tables)
