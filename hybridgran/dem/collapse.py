@@ -7,7 +7,8 @@ constants and size spread (a coarse-grained DEM). Every output states the grain 
 How the deposit converges with the grain size is measured by ``workflows/dem_grain_convergence.py``
 (numbers in docs/measurements.md).
 
-The contact-model mapping between the engines is documented in :mod:`hybridgran.engines.liggghts`.
+The contact model is ``lammps_inputs/granular_model.in`` (the shear cell's); its LIGGGHTS mapping
+is documented in :mod:`hybridgran.engines.liggghts`.
 
 Depth. ``[dem] depth_treatment = "walls"`` (default): frictional front and back walls ``depth_m``
 apart (the paper's 5 mm channel; the side walls are part of the physics); ``"periodic"``: a
@@ -184,6 +185,7 @@ def deck_variables(scene, materials, engine):
         "dt": time_step(scene, materials),
         "t_max": dem["t_end_s"],
         "output_dt": dem["output_interval_s"],
+        "inputs": engines.DECK_DIR,
         "outdir": ".",
     }
     if engine == "lammps":
@@ -246,6 +248,7 @@ def run_crosscheck(
         nprocs=nprocs,
         deck=deck,
         deck_parameters=engines.deck_parameters(run_dir / dem_engine.log_name),
+        contact_model=engines.contact_model(engine, variables, run_dir / dem_engine.log_name),
     )
 
 
@@ -346,7 +349,7 @@ class CollapseOutputs:
         self.grids[t] = phi
         self.last = (t, cols)
 
-    def finish(self, *, wall_time, version, preset, nprocs, deck, deck_parameters):
+    def finish(self, *, wall_time, version, preset, nprocs, deck, deck_parameters, contact_model):
         """After the engine: the remaining dumps, the final state, packing_grid.*, figures, summary.json."""
         self.poll(finished=True)
         settle = engines.read_status(self.run_dir / "settle.txt")
@@ -392,6 +395,7 @@ class CollapseOutputs:
             "materials": {**materials.as_dict(), "dem_grain_diameter_m": d},
             "deck": str(deck),
             "deck_parameters": deck_parameters,
+            "contact_model": contact_model,
             "versions": {
                 self.engine: version,
                 "hybridgran": __version__,

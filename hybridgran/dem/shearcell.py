@@ -86,7 +86,9 @@ def inertial_number(velocity_mps, gap_m, diameter_m, pressure_Pa, density_kgm3):
     return (velocity_mps / gap_m) * diameter_m / math.sqrt(pressure_Pa / density_kgm3)
 
 
-def _material_vars(materials):
+def _material_vars(materials, preset):
+    """The -var values both shear decks share: materials, and the normal stress that sets the contact
+    model's reference force (Fref = sigmaN d^2 in the decks), so the bed settles with the same contacts."""
     return {
         "d": materials.diameter_m,
         "rho": materials.density_kgm3,
@@ -94,13 +96,15 @@ def _material_vars(materials):
         "nu": materials.poisson_ratio,
         "rest": materials.restitution,
         "mu": materials.friction,
+        "muw": materials.wall_friction,
         "mur": materials.rolling_friction,
+        "sigmaN": preset.sigma_n_Pa,
     }
 
 
 def settle_bed(preset, materials, seed, out_dir, nprocs=1, progress=None):
     variables = dict(
-        _material_vars(materials),
+        _material_vars(materials, preset),
         spread=materials.size_spread,
         nx=preset.nx,
         ny=preset.ny,
@@ -116,10 +120,9 @@ def settle_bed(preset, materials, seed, out_dir, nprocs=1, progress=None):
 
 def shear_packing(preset, materials, seed, removal, settled_data, out_dir, nprocs=1, progress=None):
     variables = dict(
-        _material_vars(materials),
+        _material_vars(materials, preset),
         seed=seed,
         remove=removal,
-        sigmaN=preset.sigma_n_Pa,
         Vs=preset.velocity_mps,
         gamma=preset.gamma,
         ungamma=preset.gamma,
@@ -147,6 +150,7 @@ def _run_once(deck, variables, out_dir, product, nprocs, progress):
     record = {
         "deck": str(deck),
         "deck_text": Path(deck).read_text(),
+        "contact_model_text": engines.deck_path(engines.get("lammps").contact_model).read_text(),
         "variables": {k: str(v) for k, v in variables.items()},
     }
     done = out_dir / "run.json"
@@ -347,6 +351,9 @@ def calibrate(
         "fit_residuals": law_data["fit_residuals"],
         "law": str(out_dir / "law.json"),
         "materials": materials.as_dict(),
+        "contact_model": engines.contact_model(
+            "lammps", _material_vars(materials, cfg), out_dir / "settle" / lammps.log_name
+        ),
         "lammps_version": lammps.version(),
     }
     from hybridgran.io.figures import plot_calibration

@@ -1,7 +1,8 @@
 """External DEM engines behind one interface: :func:`get` gives the engine object of a name in
 :data:`ENGINES` (:class:`hybridgran.engines.base.Engine`: ``available()``, ``version()``,
 ``command(...)``, ``run(...)``), :func:`deck_path` a deck shipped with the package, and
-:func:`read_status` / :func:`deck_parameters` what a deck writes besides its dumps.
+:func:`read_status` / :func:`deck_parameters` what a deck writes besides its dumps, and
+:func:`contact_model` the record of the contact model (``lammps_inputs/granular_model.in``) a run used.
 
 Decks in ``lammps_inputs/`` (installed as ``hybridgran/engines/decks``) are the single source of the
 physics; Python only substitutes ``-var`` values. Nothing here imports LAMMPS at module import time.
@@ -33,13 +34,7 @@ def deck_path(name):
 
 def _key_values(words):
     """['key', 'value', ...] -> {key: value as a float, or as written where it is not a number}."""
-    out = {}
-    for key, value in zip(words[::2], words[1::2]):
-        try:
-            out[key] = float(value)
-        except ValueError:
-            out[key] = value
-    return out
+    return {key: _number(value) for key, value in zip(words[::2], words[1::2])}
 
 
 def read_status(path):
@@ -52,12 +47,35 @@ def read_status(path):
 
 
 def deck_parameters(log):
-    """The derived contact parameters a deck prints on its 'HYBRIDGRAN' log line (kR, rest_liggghts, ...)."""
+    """The derived parameters a deck and its contact model print on 'HYBRIDGRAN' log lines (grains, Fref,
+    kR, xgt, ...), merged; the first value of a key printed twice counts."""
     try:
         text = Path(log).read_text(errors="replace")
     except OSError:
         return {}
+    out = {}
     for line in text.splitlines():
         if line.startswith("HYBRIDGRAN "):
-            return _key_values(line.split()[1:])
-    return {}
+            out = {**_key_values(line.split()[1:]), **out}
+    return out
+
+
+# the -var inputs of lammps_inputs/granular_model.in (and of its LIGGGHTS mapping)
+CONTACT_INPUTS = ("E", "rest", "nu", "mu", "muw", "mur", "d")
+
+
+def contact_model(engine, variables, log):
+    """A summary's record of the contact model a run used: its file, the inputs passed to it and the
+    values it derived (its 'HYBRIDGRAN' log lines: Fref, kR, xgt in LAMMPS)."""
+    return {
+        "file": get(engine).contact_model,
+        "inputs": {k: _number(variables[k]) for k in CONTACT_INPUTS if k in variables},
+        "derived": deck_parameters(log),
+    }
+
+
+def _number(value):
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return value

@@ -18,6 +18,7 @@ class Engine:
     name = ""  # as in hybridgran.engines.ENGINES
     label = ""  # as in messages
     deck_name = ""  # the collapse deck, in hybridgran.engines.DECK_DIR
+    contact_model = ""  # the contact-model file the engine's decks include, in DECK_DIR
     log_name = ""  # the log the engine writes in the run directory
     options = ()  # further command-line options
     missing = ""  # the EngineError message when the engine is not installed

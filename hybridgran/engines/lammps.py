@@ -20,6 +20,7 @@ def _venv_bin(name):
 
 class Lammps(Engine):
     name, label, deck_name, log_name = "lammps", "LAMMPS", "collapse.in", "log.lammps"
+    contact_model = "granular_model.in"
     options = ("-screen", "none")
     missing = "LAMMPS not found: pip install 'lammps[mpi]' (the Python module and its 'lmp' launcher)"
 

@@ -2,36 +2,39 @@
 ``lammps_inputs/`` with ``-var`` substitutions, optionally under ``/usr/bin/mpirun`` (OpenMPI; never
 the LAMMPS wheel's mpich launcher).
 
-Contact-model mapping, LAMMPS ``collapse.in`` -> LIGGGHTS ``collapse.liggghts.in`` (same materials
-file, same E, nu, rho, mu, mu_wall, mu_roll; * marks an effective pair value, m* = m_i m_j/(m_i+m_j),
-R* = R_i R_j/(R_i+R_j), a = sqrt(R* delta)):
+Contact-model mapping: ``lammps_inputs/granular_model.in``, the contact model of every LAMMPS deck
+(shear cell and collapse), -> ``lammps_inputs/granular_model.liggghts.in``, included by
+``collapse.liggghts.in`` (same materials file, same E, nu, rho, mu, mu_wall, mu_roll; * marks an
+effective pair value, m* = m_i m_j/(m_i+m_j), R* = R_i R_j/(R_i+R_j), a = sqrt(R* delta)):
 
 =====================  ===========================================  =========================================
 quantity               LAMMPS pair/fix granular                      LIGGGHTS gran / wall/gran
 =====================  ===========================================  =========================================
 normal elastic         hertz/material: 4/3 E* a delta,               model hertz: 4/3 Y* a delta, Y* the same
                        E* = E/(2(1-nu^2)) (walls too)                (walls are atom type 2 with the grains' E)
-normal damping         damping tsuji with e:                         coefficientRestitution e_L:
-                       sqrt(2) alpha(e) sqrt(m* 4/3 E* a),           2 sqrt(5/6) |beta(e_L)| sqrt(m* 2 E* a)
-                       alpha = Tsuji/Marshall polynomial             equal dashpots: |beta| = sqrt(2/5) alpha(e),
-                                                                     e_L = exp(-pi|beta|/sqrt(1-beta^2));
-                                                                     e = 0.9 -> e_L = 0.9002
+normal damping         damping coeff_restitution with e:             coefficientRestitution e (same law)
+                       2 sqrt(5/6) |beta| sqrt(m* 2 E* a),
+                       beta = ln e/sqrt(ln^2 e + pi^2)
 tangential elastic     mindlin NULL: 8 G* a, G* = E/(4(2-nu)(1+nu))  tangential history: 8 G* a (same)
 tangential damping     x_gamma_t = sqrt(2(1-nu)/(2-nu)) (0.926)      sqrt(S_t/S_n) times the normal one (same)
 Coulomb limit          mu |F_n| (mu_wall on walls)                   coefficientFriction (same, type pairs)
 rolling                sds: spring kR = 8 G* sqrt(R* delta_ref)      epsd2: spring k_t R*^2 (current overlap),
-                       (delta_ref: Hertz overlap under half the       no dashpot, limit mu_r |F_n| R*; cdt
-                       column's weight), no dashpot, limit            (a constant torque mu_r F_n R* against the
+                       (delta_ref: Hertz overlap under the deck's    no dashpot, limit mu_r |F_n| R*; cdt
+                       reference force Fref), no dashpot, limit       (a constant torque mu_r F_n R* against the
                        mu_r |F_n| R_eff                               rolling velocity, no spring) on request
 twisting               marshall (from the tangential model)          torsionTorque on: the rolling model's
                                                                      spring/limit also acts on twisting
 =====================  ===========================================  =========================================
 
-So the engines share the elastic, damping and friction laws exactly (to 2e-4 in the restitution
-mapping); they differ in the rolling spring (constant vs overlap-dependent, equal limits) and in the
-twisting resistance. LIGGGHTS 3.8 has no ``fix halt`` or ``fix balance``: the deck checks the
-settled / at-rest criteria in chunks and keeps a static decomposition, and its random-number seeds
-must be distinct primes above 10000 (:func:`prime_seeds`).
+So the engines share the elastic, damping and friction laws exactly; they differ in the rolling
+spring (constant vs overlap-dependent, equal limits) and in the twisting resistance.
+``tests/test_contact_model.py`` runs both engines on analytic one-sphere problems through these two
+files: the restitution of a normal impact, the 5/7 v0 of a sphere launched sliding, and the
+deceleration of a rolling sphere under the limit rolling torque.
+
+LIGGGHTS 3.8 has no ``fix halt`` or ``fix balance``: the deck checks the settled / at-rest criteria
+in chunks and keeps a static decomposition, and its random-number seeds must be distinct primes
+above 10000 (:func:`prime_seeds`).
 """
 
 import os
@@ -50,6 +53,7 @@ OPENMPI_MPIRUN = "/usr/bin/mpirun"  # Debian's OpenMPI launcher, which liggghts 
 
 class Liggghts(Engine):
     name, label, deck_name, log_name = "liggghts", "LIGGGHTS", "collapse.liggghts.in", "log.liggghts"
+    contact_model = "granular_model.liggghts.in"  # the mapping of granular_model.in
     missing = (
         "LIGGGHTS executable 'liggghts' not found (looked at $HYBRIDGRAN_LIGGGHTS, PATH and "
         "/usr/bin/liggghts): install it with 'apt-get install liggghts' or set HYBRIDGRAN_LIGGGHTS"
