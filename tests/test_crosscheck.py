@@ -275,7 +275,11 @@ def _check_collapse(out, summary, engine):
 @pytest.mark.slow
 @pytest.mark.lammps
 def test_lammps_quick_collapse(lammps_run):
-    _check_collapse(*lammps_run, "lammps")
+    out, summary = lammps_run
+    _check_collapse(out, summary, "lammps")
+    model = summary["contact_model"]  # granular_model.in, its inputs as passed and what it derived
+    assert model["file"] == "granular_model.in" and model["inputs"]["mur"] == load_materials().rolling_friction
+    assert set(model["derived"]) >= {"Fref", "kR", "xgt"}
 
 
 @pytest.mark.slow
@@ -283,14 +287,10 @@ def test_lammps_quick_collapse(lammps_run):
 def test_liggghts_quick_collapse(liggghts_run):
     out, summary = liggghts_run
     _check_collapse(out, summary, "liggghts")
-    # the deck's restitution mapping (LAMMPS tsuji e -> LIGGGHTS coefficientRestitution), recomputed
-    e = 0.9
-    alpha = sum(c * e**k for k, c in enumerate((1.2728, -4.2783, 11.087, -22.348, 27.467, -18.022, 4.8218)))
-    beta = math.sqrt(0.4) * alpha
-    assert math.isclose(
-        summary["deck_parameters"]["rest_liggghts"], math.exp(-math.pi * beta / math.sqrt(1 - beta**2)), rel_tol=1e-9
-    )
-    assert abs(summary["deck_parameters"]["rest_liggghts"] - e) < 1e-3
+    # the contact model as passed: LIGGGHTS' mapping of granular_model.in with the materials file's values
+    model = summary["contact_model"]
+    assert model["file"] == "granular_model.liggghts.in"
+    assert model["inputs"]["rest"] == load_materials().restitution and model["inputs"]["d"] == D_SMALL
 
 
 @pytest.mark.slow
