@@ -60,8 +60,9 @@ def deck_parameters(log):
     return out
 
 
-# the -var inputs of lammps_inputs/granular_model.in (and of its LIGGGHTS mapping)
+# the -var inputs of lammps_inputs/granular_model.in (and of its LIGGGHTS mapping), and what it prints
 CONTACT_INPUTS = ("E", "rest", "nu", "mu", "muw", "mur", "d")
+CONTACT_DERIVED = ("Fref", "kR", "xgt")
 
 
 def contact_model(engine, variables, log):
@@ -70,7 +71,7 @@ def contact_model(engine, variables, log):
     return {
         "file": get(engine).contact_model,
         "inputs": {k: _number(variables[k]) for k in CONTACT_INPUTS if k in variables},
-        "derived": deck_parameters(log),
+        "derived": {k: v for k, v in deck_parameters(log).items() if k in CONTACT_DERIVED},
     }
 
 
