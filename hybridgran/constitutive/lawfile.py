@@ -57,8 +57,8 @@ def basis(e, rho, scales, rho_lo, rho_hi):
 class Law:
     """A fitted law: evaluates A1..A6 and eqs 1-6 in Python and hands the SPH its array form."""
 
-    def __init__(self, data):
-        self.data = validate_law(data)
+    def __init__(self, data, source="law file"):
+        self.data = validate_law(data, source)
         lo, hi = self.data["valid_range"]["bulk_density_kgm3"]
         coef = np.zeros((len(BRANCHES), 6, N_STRAIN_SCALES, N_DENSITY_POWERS))
         for b, name in enumerate(BRANCHES):
@@ -86,7 +86,7 @@ class Law:
             data = read_json(path)
         except ValueError as exc:
             raise InputError(f"{path}: not valid JSON ({exc})") from None
-        law = cls(data)
+        law = cls(data, source=str(path))
         law.path = path
         return law
 
@@ -139,36 +139,71 @@ def default_law_path():
     return Path(str(resources.files("hybridgran") / "data" / "laws" / "default_law.json"))
 
 
-def validate_law(data):
-    """Check format, version and shapes; raise InputError naming the field."""
+def validate_law(data, source="law file"):
+    """Check format, version, shapes and ranges; raise one InputError line naming ``source``, the field
+    and what is allowed (the kernels would otherwise fail deep inside, or run on nonsense)."""
     if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise InputError(
-            f"law file: 'format' must be {FORMAT!r}, got {data.get('format') if isinstance(data, dict) else data!r}"
-        )
+        got = data.get("format") if isinstance(data, dict) else data
+        raise InputError(f"{source}: 'format' must be {FORMAT!r}, got {_short(got)}")
     if data.get("version") != VERSION:
         raise InputError(
-            f"law file: 'version' is {data.get('version')!r}; this hybridgran reads version {VERSION} "
+            f"{source}: 'version' is {_short(data.get('version'))}; this hybridgran reads version {VERSION} "
             f"(re-run 'hybridgran calibrate' to write one)"
         )
     for key in ("branches", "strain_scales", "valid_range"):
-        if key not in data:
-            raise InputError(f"law file: missing field {key!r}")
-    if "loading" not in data["branches"]:
-        raise InputError("law file: 'branches' must contain 'loading'")
-    for name, branch in data["branches"].items():
+        if not isinstance(data.get(key), dict):
+            got = "missing" if key not in data else f"got {_short(data[key])}"
+            raise InputError(f"{source}: {key!r} must be an object, {got}")
+    branches = data["branches"]
+    if "loading" not in branches:
+        raise InputError(f"{source}: 'branches' must contain 'loading', got {sorted(branches)}")
+    for name, branch in branches.items():
         if name not in BRANCHES:
-            raise InputError(f"law file: unknown branch {name!r}; allowed {list(BRANCHES)}")
+            raise InputError(f"{source}: unknown branch {name!r}; allowed {list(BRANCHES)}")
         for key in COEFFICIENTS:
-            c = np.asarray(branch.get(key, {}).get("c", []), float)
-            if c.shape != (N_STRAIN_SCALES, N_DENSITY_POWERS) or not np.all(np.isfinite(c)):
-                raise InputError(
-                    f"law file: branches.{name}.{key}.c must be a finite {N_STRAIN_SCALES}x{N_DENSITY_POWERS} array"
-                )
+            term = branch.get(key) if isinstance(branch, dict) else None
+            _finite_array(
+                source,
+                f"branches.{name}.{key}.c",
+                term.get("c") if isinstance(term, dict) else None,
+                (N_STRAIN_SCALES, N_DENSITY_POWERS),
+            )
     for key in ("normal", "shear"):
-        scales = np.asarray(data["strain_scales"].get(key, []), float)
-        if scales.shape != (N_STRAIN_SCALES,) or not np.all(scales > 0):
-            raise InputError(f"law file: strain_scales.{key} must be {N_STRAIN_SCALES} positive strains")
-    lo, hi = data["valid_range"].get("bulk_density_kgm3", (0, 0))
-    if not 0 < lo <= hi:
-        raise InputError(f"law file: valid_range.bulk_density_kgm3 must satisfy 0 < lo <= hi, got {[lo, hi]}")
+        scales = _finite_array(source, f"strain_scales.{key}", data["strain_scales"].get(key), (N_STRAIN_SCALES,))
+        if not np.all(scales > 0):
+            allowed = f"{N_STRAIN_SCALES} positive strains"
+            raise InputError(f"{source}: strain_scales.{key} must be {allowed}, got {_short(scales.tolist())}")
+    for key, unit in (("bulk_density_kgm3", " kg/m3"), ("normal_strain", ""), ("shear_strain", "")):
+        field = f"valid_range.{key}"
+        pair = _finite_array(source, field, data["valid_range"].get(key), (2,), f"[lo, hi]{unit}, two finite numbers")
+        lo, hi = float(pair[0]), float(pair[1])
+        if not 0 < lo < hi:
+            raise InputError(f"{source}: {field} must be [lo, hi]{unit} with 0 < lo < hi, got {_short([lo, hi])}")
     return data
+
+
+def _finite_array(source, field, value, shape, what=None):
+    """``value`` as a float array of ``shape`` with finite entries, else an InputError naming the field."""
+    try:
+        arr = np.asarray(value, float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape != shape or not np.all(np.isfinite(arr)):
+        what = what or f"{'x'.join(map(str, shape))} finite numbers"
+        got = "missing" if value is None else f"got {_short(value)}"
+        raise InputError(f"{source}: {field} must be {what}, {got}")
+    return arr
+
+
+def _short(value, limit=120):
+    """``value`` for a message: numbers to 4 digits, cut at ``limit`` characters."""
+
+    def text(v):
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(map(text, v)) + "]"
+        return repr(v)
+
+    out = text(value)
+    return out if len(out) <= limit else out[: limit - 3] + "..."
