@@ -1,4 +1,4 @@
-"""Errors a user sees as one line from the CLI (no traceback)."""
+"""Errors and warnings a user sees as one line from the CLI (no traceback)."""
 
 
 class HybridgranError(Exception):
@@ -15,3 +15,11 @@ class EngineError(HybridgranError, RuntimeError):
 
 class InstabilityError(HybridgranError, RuntimeError):
     """A solver detected a blow-up and stopped; the message is the diagnosis (term, particles, step)."""
+
+
+class HybridgranWarning(UserWarning):
+    """Base class of the warnings the CLI prints as one line."""
+
+
+class LawRangeWarning(HybridgranWarning):
+    """A run evaluated the law outside the bulk densities it was fitted to (clamped to the range's edge)."""

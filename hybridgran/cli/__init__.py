@@ -3,10 +3,11 @@
 
 import argparse
 import sys
+import warnings
 
 from hybridgran import __version__
 from hybridgran.cli import bench, calibrate, collapse, crosscheck, postprocess, report, run
-from hybridgran.errors import HybridgranError, InputError
+from hybridgran.errors import HybridgranError, HybridgranWarning, InputError
 
 COMMANDS = (run, calibrate, postprocess, collapse, crosscheck, report, bench)
 
@@ -22,7 +23,18 @@ def build_parser():
     return parser
 
 
+_python_format = warnings.formatwarning
+
+
+def one_line_warning(message, category, filename, lineno, line=None):
+    """hybridgran's own warnings as one ``warning:`` line (no source location); others as Python prints them."""
+    if issubclass(category, HybridgranWarning):
+        return f"hybridgran: warning: {message}\n"
+    return _python_format(message, category, filename, lineno, line)
+
+
 def main(argv=None):
+    warnings.formatwarning = one_line_warning
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

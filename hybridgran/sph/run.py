@@ -317,6 +317,7 @@ class Run:
                 if self.stepper.sleep is not None and self.p is not None
                 else 0
             ),
+            **self.stepper.law_range.summary(),
             "scene_values": sc.as_dict(),
         }
 
@@ -343,6 +344,7 @@ class Run:
             "stepping_wall": self.stepping_wall,
             "n_builds": self.stepper.nl.n_builds,
             "awake_steps": self.stepper.awake_steps,
+            "law_range": self.stepper.law_range.state(),
             "rest_since": self.rest_since,
             "scene": self.scene.as_dict(),
             "recorder": self.recorder.state(),
@@ -390,6 +392,8 @@ class Run:
         self.stage = "collapse"
         self.stepper.nl.n_builds = int(meta["n_builds"])
         self.stepper.awake_steps = int(meta.get("awake_steps", 0))
+        if "law_range" in meta:
+            self.stepper.law_range.restore(meta["law_range"])
         self.stepper.neighbours(self.p, force=True)
 
 
@@ -438,6 +442,7 @@ def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False,
         raise
     run.wall_time = time.perf_counter() - start
     summary = run.finish()
+    run.stepper.law_range.warn(summary["law"]["path"])
     run.summary_data = summary
     if final_state is not None:
         final_state.update(run.final_particles())

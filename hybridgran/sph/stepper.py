@@ -32,6 +32,7 @@ from hybridgran.sph.kernels.equations2d import LEFT, RIGHT
 from hybridgran.sph.kernels.neighbours import NO_SLEEPERS, NeighbourList
 from hybridgran.sph.kernels.sleep import asleep_mask, awake_set
 from hybridgran.sph.kernels.smoothing import SUPPORT
+from hybridgran.sph.lawrange import LawRangeTally
 from hybridgran.sph.state import RUNAWAY_FACTOR, reorder
 
 DT_COLLAPSE = 1e-3  # dt below 1e-3 of the first step's: collapsed
@@ -101,6 +102,7 @@ class Stepper:
         self._rebuild_next = False  # a woken sleeper's row overflowed the table: rebuild before stepping
         self._near = None  # per particle: 1 if an awake mover lists it (sleep.mark_near_moving)
         self.awake_steps = 0  # particle-steps actually integrated (sleepers left out)
+        self.law_range = LawRangeTally(setup.law.arrays)  # particle-steps outside the law's data
         self._guard = None  # the wall guard of kick_drift, for the walls in _guard_layout
         self._guard_layout = None  # (granular count, particle count) the guard was made for
         self._vol = None  # buffer of the particle volumes m/rho
@@ -248,6 +250,7 @@ class Stepper:
         k = self.kernels
         act = self.active(p)
         self.awake_steps += len(act)
+        self.law_range.add(act, p.rho, p.e_acc)  # the densities the stress update evaluates the law at
         k.extrapolate_wall_velocity_2d(
             pos=p.pos,
             vel=p.vel,
@@ -328,6 +331,7 @@ class Stepper:
         k = self.kernels
         act = self.active(p)
         self.awake_steps += len(act)
+        self.law_range.add(act, p.rho, p.e_acc)  # the densities the stress update evaluates the law at
         k.extrapolate_wall_velocity_3d(
             pos=p.pos,
             vel=p.vel,

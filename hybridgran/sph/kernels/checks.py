@@ -1,5 +1,6 @@
 """Dimension-free per-step scans of the SPH state (2-D and quasi-3-D arrays alike: the last column
-of ``pos`` is the vertical): the time-step limits and the first sign of a blow-up."""
+of ``pos`` is the vertical): the time-step limits, the first sign of a blow-up and the particles outside
+the law's data (:mod:`hybridgran.sph.lawrange`)."""
 
 import math
 
@@ -86,3 +87,23 @@ def first_bad(nf, pos, vel, sig_s, acc, lo_x, hi_x, lo_z, hi_z, u_max):
         if x < lo_x or x > hi_x or z < lo_z or z > hi_z:
             return 5, i
     return 0, -1
+
+
+@numba.njit(**JIT)
+def law_range_scan(active, rho, e_acc, rho_lo, rho_hi, e_hi):
+    """Over the particles in ``active``: (how many have a bulk density outside [rho_lo, rho_hi], min
+    and max of that density, how many have an accumulated shear strain above e_hi, max of that strain)."""
+    n_rho = 0
+    n_strain = 0
+    r_min = math.inf
+    r_max = -math.inf
+    e_max = 0.0
+    for k in range(active.shape[0]):
+        i = active[k]
+        r = rho[i]
+        n_rho += (r < rho_lo) | (r > rho_hi)
+        r_min = min(r_min, r)
+        r_max = max(r_max, r)
+        n_strain += e_acc[i] > e_hi
+        e_max = max(e_max, e_acc[i])
+    return n_rho, r_min, r_max, n_strain, e_max
