@@ -62,9 +62,10 @@ class LawRangeTally:
         warnings.warn(
             LawRangeWarning(
                 f"law {law_path or '(given)'}: the bulk density was outside the law's valid range "
-                f"[{self.rho_lo:.0f}, {self.rho_hi:.0f}] kg/m3 in {self.clamped_fraction:.1%} of the particle-steps "
-                f"(densities seen {self.rho_min:.0f}-{self.rho_max:.0f} kg/m3), where the law was evaluated at the "
-                f"range's edge: calibrate a law whose density range covers the bed"
+                f"[{self.rho_lo:.0f}, {self.rho_hi:.0f}] kg/m3 in {self.density_outside} of {self.steps} "
+                f"particle-steps ({self.clamped_fraction:.1%}; densities seen {self.rho_min:.0f}-{self.rho_max:.0f} "
+                f"kg/m3), where the law was evaluated at the range's edge: calibrate a law whose density range "
+                f"covers the bed"
             ),
             stacklevel=2,
         )
