@@ -7,7 +7,6 @@ bed at half size, same aspect ratio and channel), so the report compares like wi
 """
 
 import time
-from pathlib import Path
 
 
 def _stage(number, text):
@@ -20,10 +19,11 @@ def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     from hybridgran.constitutive.lawfile import Law
     from hybridgran.dem.collapse import resolve_scene, run_crosscheck
     from hybridgran.dem.shearcell import calibrate
+    from hybridgran.io.files import output_folder
     from hybridgran.reporting.html import build_report
     from hybridgran.sph import run_collapse
 
-    out_dir = Path(out_dir)
+    out_dir = output_folder(out_dir)
     t = _stage(1, "quick DEM shear-cell calibration (LAMMPS)")
     summary = calibrate("quick", out_dir=out_dir / "calibration")
     print(f"      law: {summary['law']} ({time.perf_counter() - t:.0f} s)")

@@ -54,3 +54,59 @@ def test_non_finite_materials_are_refused(tmp_path, text):
 def test_finite_values_still_pass():
     scene = load_scene("one-sided", ["sph.t_end_s=0.5"])
     assert math.isclose(scene.sph["t_end_s"], 0.5)
+
+
+# ---- files that are not what they claim, and output folders that cannot be ------------------------
+def test_a_binary_scene_file_is_refused(tmp_path):
+    path = tmp_path / "scene.toml"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00")
+    with pytest.raises(InputError, match=r"scene.toml: not a text file"):
+        load_scene(path)
+
+
+def _atoms_dump(path, count):
+    path.write_text(
+        "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n"
+        f"{count}\nITEM: BOX BOUNDS pp pp ff\n0 1\n0 1\n0 1\nITEM: ATOMS id x y z vx vy vz radius mass\n"
+    )
+
+
+def test_a_dump_with_a_negative_row_count_is_refused(tmp_path):
+    from hybridgran.io.dumps import iter_frames
+
+    path = tmp_path / "atoms.dump"
+    _atoms_dump(path, -3)
+    with pytest.raises(InputError, match=r"atoms.dump: line 4: row count -3; must be >= 0"):
+        list(iter_frames(path, "atoms"))
+
+
+def test_a_binary_dump_is_refused(tmp_path):
+    from hybridgran.io.dumps import iter_frames
+
+    path = tmp_path / "atoms.dump"
+    path.write_bytes(b"ITEM: TIMESTEP\n\xff\xfe\xfa\x00\n")
+    with pytest.raises(InputError, match=r"atoms.dump: line \d+: not text"):
+        list(iter_frames(path, "atoms"))
+
+
+@pytest.mark.parametrize("where", ["file", "under_file"])
+def test_an_output_folder_that_is_a_file_is_refused_before_any_work(tmp_path, where):
+    from hybridgran import api
+
+    blocker = tmp_path / "taken"
+    blocker.write_text("a user's file")
+    out = blocker if where == "file" else blocker / "run"
+    message = "is a file, not a folder" if where == "file" else "lies under a file"
+    with pytest.raises(InputError, match=message):
+        api.collapse("one-sided", overrides={"sph.t_end_s": 0.01}, out=out)
+    assert blocker.read_text() == "a user's file"
+
+
+def test_the_cli_reports_an_unusable_out_as_one_line(tmp_path, capsys):
+    from hybridgran.cli import main
+
+    blocker = tmp_path / "taken"
+    blocker.write_text("x")
+    assert main(["report", str(tmp_path), "--out", str(blocker)]) == 2  # checked before the runs are read
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a file, not a folder" in err[0]

@@ -67,6 +67,8 @@ def read_toml(path):
         return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file (TOML expected)") from None
 
 
 def validate(raw, schema, where):

@@ -53,6 +53,7 @@ from hybridgran.dem.packing import (
 from hybridgran.errors import EngineError, InputError
 from hybridgran.io.dumps import iter_frames
 from hybridgran.io.figures import pyplot
+from hybridgran.io.files import output_folder
 
 QUICK_GRAIN_DIAMETER_M = 1.5e-3
 QUICK_SCALE = 0.5  # quick: the scene's column and floor at half size, same depth
@@ -226,7 +227,7 @@ def run_crosscheck(
     check_buildable(scene, materials)
     dem_engine.require()
     deck = engines.deck_path(dem_engine.deck_name)
-    out_dir = Path(out_dir)
+    out_dir = output_folder(out_dir)
     run_dir = out_dir / "dem"
     for old in [*run_dir.glob("dump.*.txt"), out_dir / "summary.json"]:
         old.unlink(missing_ok=True)  # no summary.json in out_dir until this run has finished

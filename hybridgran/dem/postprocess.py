@@ -8,7 +8,6 @@ timestep x ``dt``.
 """
 
 from itertools import zip_longest
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -16,7 +15,7 @@ from tqdm import tqdm
 from hybridgran.dem.cellstate import COMPONENTS, StrainIntegrator, cell_state
 from hybridgran.errors import InputError
 from hybridgran.io.dumps import iter_frames, split_mapping
-from hybridgran.io.files import write_csv, write_json
+from hybridgran.io.files import output_folder, write_csv, write_json
 
 STRAIN_COLUMNS = ("exx", "eyy", "ezz", "gxy", "gyz", "gzx")
 STRESS_COLUMNS = tuple(f"s{c}_Pa" for c in COMPONENTS)
@@ -71,6 +70,7 @@ def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, fa
         raise InputError(f"--dt must be > 0 s, got {dt}")
     if face_width is not None and not face_width > 0:
         raise InputError(f"--face-width must be > 0 m, got {face_width}")
+    out_dir = output_folder(out_dir)
     maps = split_mapping(mapping)
     frames = _paired(
         iter_frames(atoms_path, "atoms", maps["atoms"]),
@@ -105,7 +105,6 @@ def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, fa
     if not rows["timestep"]:
         raise InputError(f"{atoms_path}: no frames")
 
-    out_dir = Path(out_dir)
     write_csv(out_dir / "cell_states.csv", rows)
     summary = {
         "atoms_dump": str(atoms_path),

@@ -25,7 +25,7 @@ import numpy as np
 from hybridgran import engines
 from hybridgran.errors import InputError
 from hybridgran.io.console import progress_wanted
-from hybridgran.io.files import read_csv, write_csv, write_json
+from hybridgran.io.files import output_folder, read_csv, write_csv, write_json
 
 PACKINGS = {"settled": 0.0, "remove5": 0.05, "remove7": 0.07}
 STRAIN_COLUMNS = ("exx", "eyy", "ezz", "gxy", "gyz", "gzx")
@@ -294,7 +294,7 @@ def calibrate(
     if unknown or not packings:
         raise InputError(f"--packing {','.join(packings)}: allowed values {list(PACKINGS)}")
     materials = materials if materials is not None else load_materials()
-    out_dir = Path(out_dir)
+    out_dir = output_folder(out_dir)
     start = time.perf_counter()
     show = progress and progress_wanted()
 

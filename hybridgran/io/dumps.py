@@ -99,7 +99,10 @@ class _Lines:
 
     def next(self, expect=None):
         """The next line, stripped; at the end of the file None if ``expect`` is None, else InputError."""
-        line = self.fh.readline()
+        try:
+            line = self.fh.readline()
+        except UnicodeDecodeError:
+            raise InputError(f"{self.path}: line {self.lineno + 1}: not text (a LAMMPS text dump expected)") from None
         self.lineno += 1
         if not line and expect is not None:
             raise InputError(f"{self.path}: truncated at line {self.lineno}: expected {expect}")
@@ -115,7 +118,10 @@ class _Lines:
     def rows(self, n, timestep, ncol):
         """The next ``n`` rows as an (n, ncol) float array, parsed by numpy in one call."""
         first = self.lineno + 1
-        lines = list(islice(self.fh, n))
+        try:
+            lines = list(islice(self.fh, n))
+        except UnicodeDecodeError:
+            raise InputError(f"{self.path}: after line {self.lineno}: not text (a LAMMPS text dump expected)") from None
         self.lineno += len(lines)
         if len(lines) < n:
             raise InputError(
@@ -163,6 +169,8 @@ def _read_header(lines, kind):
             timestep = lines.value("a timestep", int)
         elif item == count_item:
             n = lines.value("a row count", int)
+            if n < 0:
+                raise InputError(f"{lines.path}: line {lines.lineno}: row count {n}; must be >= 0")
         elif item.startswith("ITEM: BOX BOUNDS"):
             flags = item.split()[3:]
             if len(flags) != 3:

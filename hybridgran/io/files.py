@@ -10,6 +10,25 @@ from pathlib import Path
 import numpy as np
 
 
+def output_folder(path, what="--out"):
+    """``path`` as an output folder, made if missing and checked writable now, before any work: a
+    file, a folder under a file or an unwritable folder is an :class:`InputError` naming it."""
+    from hybridgran.errors import InputError
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{path}: {what} is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except (FileExistsError, NotADirectoryError):
+        raise InputError(f"{path}: {what} lies under a file, not a folder") from None
+    except OSError as exc:
+        raise InputError(f"{path}: {what} is not writable ({exc.strerror})") from None
+    return path
+
+
 def provenance_path(path):
     """``path`` as a run's provenance records it: a file shipped with the package as
     ``hybridgran/<path inside the package>`` (the same on every machine), any other file as given."""

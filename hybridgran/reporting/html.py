@@ -34,7 +34,7 @@ from hybridgran.column.experiments import (
     PAPER_ANGLE_SOURCE,
 )
 from hybridgran.errors import InputError
-from hybridgran.io.files import atomic_path, write_json
+from hybridgran.io.files import atomic_path, output_folder, write_json
 from hybridgran.io.runfolder import SUMMARY_SCHEMA, CollapseRun, is_png, load_run
 from hybridgran.reporting.compare import (
     common_profile_times,
@@ -265,9 +265,8 @@ def build_report(run_dirs, out_dir):
     run_dirs = [Path(d) for d in run_dirs]
     if not run_dirs:
         raise InputError("report needs at least one run directory")
+    out_dir = output_folder(out_dir)
     runs = _unique_labels([load_run(d) for d in run_dirs])
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     panels = common_profile_times(runs)
     differences = pairwise_differences(runs)
     comparisons = [experiment_comparison(r) for r in runs]

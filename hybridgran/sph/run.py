@@ -17,7 +17,7 @@ from hybridgran.column.deposit import is_at_rest
 from hybridgran.column.output import CollapseRecorder
 from hybridgran.errors import InputError, InstabilityError
 from hybridgran.io.console import progress_wanted
-from hybridgran.io.files import atomic_path
+from hybridgran.io.files import atomic_path, output_folder
 from hybridgran.sph.kernels.sleep import asleep_mask
 from hybridgran.sph.state import (
     Particles,
@@ -418,6 +418,8 @@ def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False,
     start = time.perf_counter()
     import numba
 
+    if out_dir is not None:
+        out_dir = output_folder(out_dir)
     run = Run(scene, law=law, materials=materials, out_dir=out_dir, progress=progress)
     nx, nz = scene.lattice
     layers = scene.sph["depth_layers"] if scene.physics["dimension"] == 3 else 1
