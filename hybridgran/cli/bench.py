@@ -5,6 +5,7 @@ import os
 from pathlib import Path
 
 from hybridgran.bench import suite
+from hybridgran.cli.options import plain
 
 
 def add_cli(subparsers):
@@ -12,7 +13,7 @@ def add_cli(subparsers):
     parser = subparsers.add_parser(
         "bench",
         help="benchmarks: run time vs error, throughput, memory, stability, skips",
-        description=suite.__doc__,
+        description=plain(suite.__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--suite", default="quick", choices=sorted(suite.SUITES), help="what to run (default quick)")

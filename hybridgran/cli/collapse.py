@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+from hybridgran.cli.options import add_set
+
 
 def add_cli(subparsers):
     """Register the ``collapse`` subcommand (``func=handler``)."""
@@ -18,13 +20,7 @@ def add_cli(subparsers):
     )
     p.add_argument("--law", default=None, help="law JSON from 'hybridgran calibrate' (default: embedded law)")
     p.add_argument("--materials", default=None, help="materials TOML (default: packaged glass beads)")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override a scene value, e.g. --set sph.spacing_m=0.002 (repeatable)",
-    )
+    add_set(p)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from hybridgran import engines
+from hybridgran.cli.options import add_set, plain
 from hybridgran.dem import collapse
 
 
@@ -55,7 +56,7 @@ def add_cli(subparsers):
     p = subparsers.add_parser(
         "crosscheck",
         help="direct-DEM collapse in LAMMPS or LIGGGHTS, in the SPH collapse's formats",
-        description=collapse.__doc__.split("\n\n")[0],
+        description=plain(collapse.__doc__.split("\n\n")[0]),
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="presets: quick = the scene at half size with 1.5 mm grains (CI-sized); full = "
         f"{collapse.FULL_GRAIN_DIAMETER_M * 1e3:g} mm grains (converged). --set keys: section.key=value "
@@ -64,13 +65,7 @@ def add_cli(subparsers):
     p.add_argument("--engine", required=True, choices=engines.ENGINES)
     p.add_argument("--scene", default="one-sided", help="one-sided | two-sided | a scene TOML")
     p.add_argument("--preset", default="quick", choices=sorted(collapse.PRESETS))
-    p.add_argument(
-        "--set",
-        action="extend",
-        nargs="+",
-        metavar="KEY=VALUE",
-        help="scene overrides (repeatable), e.g. --set dem.grain_diameter_m=1.5e-3",
-    )
+    add_set(p, "dem.grain_diameter_m=1.5e-3")
     p.add_argument("--materials", default=None, help="materials TOML (default: glass beads)")
     p.add_argument("--np", type=int, default=1, help="MPI ranks (LAMMPS: the wheel's mpich; LIGGGHTS: OpenMPI)")
     p.add_argument("--out", required=True, help="output folder")

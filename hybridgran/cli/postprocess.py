@@ -3,6 +3,7 @@
 import argparse
 from pathlib import Path
 
+from hybridgran.cli.options import plain
 from hybridgran.dem import postprocess
 from hybridgran.dem.cellstate import Cell
 from hybridgran.io.console import progress_wanted
@@ -14,7 +15,7 @@ def add_cli(subparsers):
     parser = subparsers.add_parser(
         "postprocess",
         help="cell stress (eq 7), strains (eqs 8-9) and density from LAMMPS dumps",
-        description=postprocess.__doc__,
+        description=plain(postprocess.__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument(
