@@ -134,10 +134,12 @@ def _profile_slope(frames, step0, step, axis, geometry):
 @pytest.mark.lammps
 @pytest.mark.slow
 def test_the_4d_cell_strain_is_the_slope_of_the_displacement_profile(runs):
-    """The preset's cell (4 d, centred) against the dumps: gzx over loading and ezz over compression are
-    minus the slopes of the mean x and z displacements of the grains in 1 d slices across the cell.
-    The x line's residual (< 5 % of the change across the cell) checks that the cell lies in the linear
-    (homogeneous) part of the shear profile; 5 %: the face slabs are samples of ~40 grains each."""
+    """The preset's cell (4 d, centred) against the dumps. Shear: gzx over loading is minus the slope of
+    the mean x displacement of the grains in 1 d slices across the cell; the line's residual (< 5 % of
+    the change across the cell) checks that the cell lies in the linear part of the shear profile; 5 %:
+    the slices are samples of ~40 grains each. Compression is not linear across the cell (the plates'
+    neighbour layers compress more), so ezz is checked against its definition instead: the mean z
+    displacements of the face grains (by id, from the dumps), lower minus upper, over the cell height."""
     geometry, frames, steps, strain = _states(runs["cell"])
     height = geometry["czhi"] - geometry["czlo"]
     compressed = steps[steps < geometry["loading"]][-1]
@@ -146,5 +148,7 @@ def test_the_4d_cell_strain_is_the_slope_of_the_displacement_profile(runs):
     slope, residual = _profile_slope(frames, compressed, sheared, "x", geometry)
     assert residual < 0.05 * abs(slope) * height
     np.testing.assert_allclose(strain[k, 5] - strain[k1, 5], -slope, rtol=0.05)
-    slope, _ = _profile_slope(frames, steps[0], compressed, "z", geometry)
-    np.testing.assert_allclose(strain[k1, 2] - strain[k0, 2], -slope, rtol=0.05)
+    first, half = frames[steps[0]], 0.5 * geometry["facew"]
+    faces = [np.sort(first["id"][np.abs(first["z"] - z) <= half]) for z in (geometry["czlo"], geometry["czhi"])]
+    lower, upper = (_displacement(frames, steps[0], compressed, "z", ids).mean() for ids in faces)
+    np.testing.assert_allclose(strain[k1, 2] - strain[k0, 2], (lower - upper) / height, rtol=1e-3)
