@@ -110,3 +110,14 @@ def test_the_cli_reports_an_unusable_out_as_one_line(tmp_path, capsys):
     assert main(["report", str(tmp_path), "--out", str(blocker)]) == 2  # checked before the runs are read
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is a file, not a folder" in err[0]
+
+
+def test_a_dump_row_with_nan_is_refused_naming_its_line(tmp_path):
+    from hybridgran.io.dumps import iter_frames
+
+    path = tmp_path / "atoms.dump"
+    _atoms_dump(path, 2)
+    with open(path, "a") as fh:
+        fh.write("1 0.5 0.5 0.5 0 0 0 1e-4 1e-8\n2 nan 0.5 0.5 0 0 0 1e-4 1e-8\n")
+    with pytest.raises(InputError, match=r"atoms.dump: line 11: non-finite value \(timestep 0\); 1 row"):
+        list(iter_frames(path, "atoms"))

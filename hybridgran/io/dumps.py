@@ -141,6 +141,12 @@ class _Lines:
                 f"{self.path}: lines {first}-{self.lineno}: {data.shape[1]} values per row, "
                 f"the header names {ncol} columns"
             )
+        bad = np.flatnonzero(~np.isfinite(data).all(axis=1))
+        if bad.size:  # NaN or inf would drop out of the cell's sums unseen
+            raise InputError(
+                f"{self.path}: line {first + int(bad[0])}: non-finite value (timestep {timestep}); "
+                f"{bad.size} row(s) of this frame hold NaN or inf"
+            )
         return data
 
 
