@@ -205,11 +205,9 @@ def _folder_arg(name, value):
 
 
 def _engine_arg(engine):
-    from hybridgran.io.runfolder import DEM_ENGINES
+    from hybridgran.engines import check_name
 
-    if engine not in DEM_ENGINES:
-        raise InputError(f"engine {engine!r}: unknown; engines: {', '.join(DEM_ENGINES)}")
-    return engine
+    return check_name(engine)
 
 
 # ---- the commands -------------------------------------------------------------------------------

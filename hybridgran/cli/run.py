@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from hybridgran import pipeline
+from hybridgran import engines, pipeline
 
 
 def add_cli(sub):
@@ -14,7 +14,7 @@ def add_cli(sub):
     )
     p.add_argument("--out", type=Path, default=Path("hybridgran_run"), help="output folder")
     p.add_argument("--scene", default="one-sided", help="one-sided, two-sided or a scene TOML")
-    p.add_argument("--engine", default="lammps", choices=["lammps", "liggghts"], help="DEM cross-check engine")
+    p.add_argument("--engine", default="lammps", choices=engines.ENGINES, help="DEM cross-check engine")
     p.set_defaults(func=handler)
 
 

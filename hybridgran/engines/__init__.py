@@ -17,11 +17,16 @@ ENGINES = ("lammps", "liggghts")
 DECK_DIR = Path(__file__).resolve().parent / "decks"  # a link to lammps_inputs/ in the source tree
 
 
-def get(name):
-    """The engine object of ``name`` (one of :data:`ENGINES`); its module is imported now."""
+def check_name(name):
+    """``name`` if it is one of :data:`ENGINES`, else an InputError listing them (imports no engine)."""
     if name not in ENGINES:
         raise InputError(f"engine {name!r}: unknown; engines: {', '.join(ENGINES)}")
-    return importlib.import_module(f"hybridgran.engines.{name}").ENGINE
+    return name
+
+
+def get(name):
+    """The engine object of ``name`` (one of :data:`ENGINES`); its module is imported now."""
+    return importlib.import_module(f"hybridgran.engines.{check_name(name)}").ENGINE
 
 
 def deck_path(name):

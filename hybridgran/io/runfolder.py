@@ -10,10 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridgran import engines
 from hybridgran.errors import InputError
 
-ENGINES = ("sph", "lammps", "liggghts")
-DEM_ENGINES = ("lammps", "liggghts")
+DEM_ENGINES = engines.ENGINES
+ENGINES = ("sph", *DEM_ENGINES)  # the engines a collapse summary.json may name
 PROFILE_COLUMNS = ("time_s", "x_m", "height_m")
 SUMMARY_SCHEMA = {  # the fields every collapse summary.json carries (SPH and DEM alike): field -> kind
     "engine": "engine",
