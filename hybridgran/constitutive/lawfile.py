@@ -31,7 +31,8 @@ from hybridgran.errors import InputError
 from hybridgran.io.files import read_json, write_json
 
 FORMAT = "hybridgran-law"
-VERSION = 1
+VERSION = 2  # 2 adds the optional "mu_i" and "stress_level" sections; version 1 files are read as before
+READABLE_VERSIONS = (1, 2)
 N_STRAIN_SCALES = 5  # saturating basis functions per coefficient
 N_DENSITY_POWERS = 2  # weights at the loosest and densest data
 BRANCHES = ("loading", "unloading")
@@ -119,6 +120,20 @@ class Law:
     def valid_density_range(self):
         return tuple(self.data["valid_range"]["bulk_density_kgm3"])
 
+    @property
+    def mu_i(self):
+        """The fitted mu(I) section ({mu_s, mu_2, I0, phi_max, b_phi, ...}) or None (see :func:`mu_of_inertial`)."""
+        return self.data.get("mu_i")
+
+    def stress_level_factor(self, p0_Pa):
+        """Factor on A1..A3 at the settled stress level P0 (Pa): (P0 / reference_Pa)^exponent, 1 without the
+        optional "stress_level" section (the paper's law: A's of scalar strain and bulk density only)."""
+        section = self.data.get("stress_level")
+        if section is None:
+            return np.ones_like(np.asarray(p0_Pa, float))
+        p0 = np.maximum(np.asarray(p0_Pa, float), 1e-3 * section["reference_Pa"])
+        return (p0 / section["reference_Pa"]) ** section["exponent"]
+
 
 def stress_from_coefficients(a, strain):
     """Eqs 1-6 with given A's (n, 6) and strains (n, 6) -> stresses (n, 6)."""
@@ -145,10 +160,10 @@ def validate_law(data, source="law file"):
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         got = data.get("format") if isinstance(data, dict) else data
         raise InputError(f"{source}: 'format' must be {FORMAT!r}, got {_short(got)}")
-    if data.get("version") != VERSION:
+    if data.get("version") not in READABLE_VERSIONS:
         raise InputError(
-            f"{source}: 'version' is {_short(data.get('version'))}; this hybridgran reads version {VERSION} "
-            f"(re-run 'hybridgran calibrate' to write one)"
+            f"{source}: 'version' is {_short(data.get('version'))}; this hybridgran reads versions "
+            f"{list(READABLE_VERSIONS)} (re-run 'hybridgran calibrate' to write one)"
         )
     for key in ("branches", "strain_scales", "valid_range"):
         if not isinstance(data.get(key), dict):
@@ -179,7 +194,56 @@ def validate_law(data, source="law file"):
         lo, hi = float(pair[0]), float(pair[1])
         if not 0 < lo < hi:
             raise InputError(f"{source}: {field} must be [lo, hi]{unit} with 0 < lo < hi, got {_short([lo, hi])}")
+    _validate_mu_i(data.get("mu_i"), source)
+    _validate_stress_level(data.get("stress_level"), source)
     return data
+
+
+def _positive(source, field, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+        raise InputError(f"{source}: {field} must be a finite number > 0, got {_short(value)}")
+    return float(value)
+
+
+def _validate_mu_i(section, source):
+    """The optional "mu_i" section: mu(I) = mu_s + (mu_2 - mu_s)/(I0/I + 1), phi(I) = phi_max - b_phi I."""
+    if section is None:
+        return
+    if not isinstance(section, dict):
+        raise InputError(f"{source}: 'mu_i' must be an object, got {_short(section)}")
+    mu_s, mu_2 = (_positive(source, f"mu_i.{k}", section.get(k)) for k in ("mu_s", "mu_2"))
+    _positive(source, "mu_i.I0", section.get("I0"))
+    if not mu_2 >= mu_s:
+        raise InputError(f"{source}: mu_i.mu_2 must be >= mu_i.mu_s ({mu_s:.4g}), got {mu_2:.4g}")
+    phi_max = _positive(source, "mu_i.phi_max", section.get("phi_max"))
+    if not phi_max < 0.75:
+        raise InputError(f"{source}: mu_i.phi_max must lie in (0, 0.75), got {phi_max:.4g}")
+    b_phi = section.get("b_phi")
+    if isinstance(b_phi, bool) or not isinstance(b_phi, (int, float)) or not np.isfinite(b_phi):
+        raise InputError(f"{source}: mu_i.b_phi must be a finite number, got {_short(b_phi)}")
+
+
+def _validate_stress_level(section, source):
+    """The optional "stress_level" section: A1..A3 scale as (P0 / reference_Pa)^exponent."""
+    if section is None:
+        return
+    if not isinstance(section, dict):
+        raise InputError(f"{source}: 'stress_level' must be an object, got {_short(section)}")
+    _positive(source, "stress_level.reference_Pa", section.get("reference_Pa"))
+    n = section.get("exponent")
+    if isinstance(n, bool) or not isinstance(n, (int, float)) or not 0 <= n <= 2:
+        raise InputError(f"{source}: stress_level.exponent must be a number in [0, 2], got {_short(n)}")
+
+
+def mu_of_inertial(mu_i, inertial):
+    """mu(I) = mu_s + (mu_2 - mu_s) / (I0 / I + 1) (Jop, Forterre & Pouliquen 2006, Nature 441, 727)."""
+    inertial = np.asarray(inertial, float)
+    return mu_i["mu_s"] + (mu_i["mu_2"] - mu_i["mu_s"]) / (mu_i["I0"] / np.maximum(inertial, 1e-300) + 1.0)
+
+
+def phi_of_inertial(mu_i, inertial):
+    """phi(I) = phi_max - b_phi I (linear dilatancy law, GDR MiDi 2004, Eur. Phys. J. E 14, 341)."""
+    return mu_i["phi_max"] - mu_i["b_phi"] * np.asarray(inertial, float)
 
 
 def _finite_array(source, field, value, shape, what=None):
