@@ -16,7 +16,7 @@ import numpy as np
 
 from hybridgran.errors import InputError
 
-SHEAR_PACKINGS = ("settled", "remove5", "remove7")
+SHEAR_PACKINGS = ("dense", "settled", "remove5", "remove7")  # hybridgran.dem.shearcell.PACKINGS
 PATH_TYPES = (str, os.PathLike)
 
 
@@ -226,11 +226,11 @@ def calibrate(
     Parameters
     ----------
     preset : 'quick' (CI-sized, a few minutes on 2 cores) or 'paper' (the paper's protocol, Vs = 1 mm/s).
-    packings : initial packings, any of 'settled', 'remove5', 'remove7' (a sequence or a comma list).
+    packings : initial packings, any of 'dense', 'settled', 'remove5', 'remove7' (a sequence or a comma list).
     out : output folder (states.csv, law.json, summary.json, figures, the LAMMPS runs).
     materials : materials TOML path, a Materials, or None for the packaged glass beads.
     seed : RNG seed of grain placement, sizes and removal.
-    jobs : packings run at the same time (one LAMMPS run each).
+    jobs : shear-cell runs at the same time (one LAMMPS run each).
     ranks : MPI ranks per LAMMPS run; jobs x ranks should not exceed the cores.
     progress : show progress bars.
 
@@ -240,7 +240,7 @@ def calibrate(
     Raises InputError for a bad argument, EngineError when LAMMPS is missing or fails.
     """
     from hybridgran.constitutive.lawfile import Law
-    from hybridgran.dem.shearcell import calibrate as run_calibration
+    from hybridgran.dem.calibration import calibrate as run_calibration
     from hybridgran.io.files import read_csv, read_json
 
     if isinstance(packings, str):

@@ -17,8 +17,8 @@ def _stage(number, text):
 def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     """Run the four stages; return the path of report.html."""
     from hybridgran.constitutive.lawfile import Law
+    from hybridgran.dem.calibration import calibrate
     from hybridgran.dem.collapse import resolve_scene, run_crosscheck
-    from hybridgran.dem.shearcell import calibrate
     from hybridgran.io.files import output_folder
     from hybridgran.reporting.html import build_report
     from hybridgran.sph import run_collapse

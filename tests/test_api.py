@@ -143,8 +143,8 @@ def test_crosscheck_and_calibrate_pass_their_arguments_and_read_the_folder(runs,
     """The engines' runs are tested in test_crosscheck.py and test_calibrate.py; this checks the wiring."""
     import shutil
 
+    import hybridgran.dem.calibration
     import hybridgran.dem.collapse
-    import hybridgran.dem.shearcell
     from hybridgran.constitutive.lawfile import default_law_path
     from hybridgran.io.files import write_csv, write_json
 
@@ -165,7 +165,7 @@ def test_crosscheck_and_calibrate_pass_their_arguments_and_read_the_folder(runs,
         return summary
 
     monkeypatch.setattr(hybridgran.dem.collapse, "run_crosscheck", fake_crosscheck)
-    monkeypatch.setattr(hybridgran.dem.shearcell, "calibrate", fake_calibrate)
+    monkeypatch.setattr(hybridgran.dem.calibration, "calibrate", fake_calibrate)
     dem = hg.crosscheck("liggghts", "two-sided", "full", {"dem.t_end_s": 0.5}, tmp_path / "dem", ranks=2)
     assert calls[-1] == ("liggghts", "two-sided", "full", {"dem.t_end_s": 0.5}, 2)
     assert dem.path == tmp_path / "dem" and dem.particles is None and dem.summary["n_particles"] == 192

@@ -432,7 +432,7 @@ def test_resume_reuses_a_finished_shear_cell_case(tmp_path, monkeypatch):
     import shutil
 
     import hybridgran.bench.convergence as convergence
-    import hybridgran.dem.shearcell as shearcell
+    import hybridgran.dem.calibration as calibration
     from hybridgran import engines
     from hybridgran.constitutive.lawfile import default_law_path
 
@@ -442,11 +442,15 @@ def test_resume_reuses_a_finished_shear_cell_case(tmp_path, monkeypatch):
         calls.append(kw["overrides"])
         out.mkdir(parents=True, exist_ok=True)
         shutil.copy(default_law_path(), out / "law.json")
-        summary = {"wall_time_s": 2.0, "lammps_time_s": 1.5, "packings": {"settled": {"steady_tau_over_P": 0.3}}}
+        summary = {
+            "wall_time_s": 2.0,
+            "lammps_time_s": 1.5,
+            "cases": {"shear_500Pa_settled": {"late_loading_tau_over_P": 0.3}},
+        }
         (out / "summary.json").write_text(json.dumps(summary))
         return summary
 
-    monkeypatch.setattr(shearcell, "calibrate", fake_calibrate)
+    monkeypatch.setattr(calibration, "calibrate", fake_calibrate)
     monkeypatch.setattr(engines.get("lammps"), "available", lambda: True)
     grid = ({"velocity_mps": 0.01}, {"velocity_mps": 0.01, "natoms": 3000})
     suite = SUITES["smoke"].__class__("t", "test", shear_grid=grid)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hybridgran import engines
-from hybridgran.dem.shearcell import PRESETS, deck_strains, settle_bed, shear_packing
+from hybridgran.dem.shearcell import PRESETS, ShearCase, deck_strains, run_case, settle_bed
 from hybridgran.errors import InputError
 from hybridgran.io.dumps import iter_frames
 
@@ -27,6 +27,7 @@ def test_deck_strains_are_taken_at_the_dumped_steps_from_the_first(tmp_path):
 
 # A few hundred grains, a short shear: 500 grains in a 6 x 6 d box give a gap of ~8.5 d.
 SMALL = replace(PRESETS["quick"], natoms=500, nx=6, ny=6, gamma=0.1, nstates=20, tcomp_s=0.005)
+SHEAR = ShearCase("settled", 500.0, "shear", 0.01, 1e-3, SMALL.gamma, True)
 
 
 def _frames(run):
@@ -57,7 +58,7 @@ def runs(tmp_path_factory):
 
     materials = load_materials()
     base = tmp_path_factory.mktemp("strain")
-    settle_bed(SMALL, materials, 12345, base / "settle")
+    settle_bed(SMALL, materials, "settled", 12345, base / "settle")
     settled = base / "settle" / "settled.data"
     # the bed's top after settling fixes the gap (the deck cuts 2 d plates): the spanning cell is 0.05 d shorter
     with open(settled) as f:
@@ -70,7 +71,7 @@ def runs(tmp_path_factory):
         ("span_fine", replace(SMALL, cell_height_d=span_d, nstates=2 * SMALL.nstates)),
         ("cell", SMALL),
     ):
-        shear_packing(cfg, materials, 12346, 0.0, settled, base / name)
+        run_case(cfg, SHEAR, materials, 12346, settled, base / name)
         out[name] = base / name
     return out
 
@@ -95,9 +96,9 @@ def test_a_cell_spanning_the_gap_shears_with_the_plate(runs):
     compressed = steps[steps < geometry["loading"]][-1]
     sheared = steps[steps < geometry["unloading"]][-1]
     k0, k = (np.flatnonzero(steps == s)[0] for s in (compressed, sheared))
-    plate_x = SMALL.velocity_mps * (sheared - geometry["loading"]) * geometry["dt"]
+    plate_x = SHEAR.velocity_mps * (sheared - geometry["loading"]) * geometry["dt"]
     np.testing.assert_allclose(strain[k, 5] - strain[k0, 5], -plate_x / geometry["gap"], rtol=0.05)
-    np.testing.assert_array_equal(strain[:, [0, 1, 3]], 0.0)  # the cell spans the periodic x and y
+    np.testing.assert_allclose(strain[:, [0, 1, 3]], 0.0, atol=1e-12)  # the cell spans the periodic x and y
 
 
 @pytest.mark.lammps

@@ -213,13 +213,25 @@ def dem_convergence(ctx):
 
 
 # ---- shear cell -----------------------------------------------------------------------------------
+# the convergence study's cell: one packing sheared at one normal stress (the paper's 500 Pa reference)
+SHEAR_STUDY = {
+    "normal_stresses_Pa": (500.0,),
+    "heldout_stress_Pa": None,
+    "packings": ("settled",),
+    "paths": ("shear",),
+    "steady_inertial_numbers": (),
+}
+PAPER_VS_MPS = 1e-3  # the paper's Vs
+
+
 def shear_convergence(ctx):
     """The shear cell at other particle counts and Vs (one packing, 'settled', per run): the change of
     the fitted A's and of the steady tau/P against the most accurate run of the same study: for the Vs
     study (the paper preset's grain count) the slowest Vs, for the particle-count study (the fastest
     Vs of the grid) the most grains. Also the Python overhead of each calibration over its LAMMPS time."""
     from hybridgran import engines
-    from hybridgran.dem.shearcell import PRESETS, calibrate
+    from hybridgran.dem.calibration import calibrate
+    from hybridgran.dem.shearcell import PRESETS
 
     s = ctx.suite
     if not s.shear_grid:
@@ -227,10 +239,11 @@ def shear_convergence(ctx):
     if not engines.get("lammps").available():
         return skipped("LAMMPS (lmp launcher) not installed")
     runs, reused = {}, set()
-    for overrides in s.shear_grid:
+    for grid_point in s.shear_grid:
+        overrides = {**SHEAR_STUDY, **grid_point}
         cfg = replace(PRESETS["paper"], **overrides)
         label = f"shear_n{cfg.natoms}_vs{cfg.velocity_mps * 1e3:g}mmps"
-        command = ["calibrate", "paper", "settled", json.dumps(overrides, sort_keys=True)]
+        command = ["calibrate", "paper", "settled", json.dumps(grid_point, sort_keys=True)]
         done = finished_case(ctx.work / label, command) if ctx.resume else None
         if done is not None and (ctx.work / label / "law.json").is_file():
             ctx.say(f"shear cell {label}: finished by an earlier bench (--resume)")
@@ -277,7 +290,7 @@ def shear_convergence(ctx):
                 key(cfg),
                 "m/s (Vs)" if study == "Vs" else "grains",
                 cfg.dt_factor,
-                is_default=label == f"shear_n{n_paper}_vs{PRESETS['paper'].velocity_mps * 1e3:g}mmps",
+                is_default=label == f"shear_n{n_paper}_vs{PAPER_VS_MPS * 1e3:g}mmps",
                 is_reference=label == ref_label,
                 velocity_mps=cfg.velocity_mps,
                 n_particles=cfg.natoms,
@@ -293,8 +306,8 @@ def shear_convergence(ctx):
                 )
             if summary and ref_summary:
                 row.update(law_change(ctx.work / ref_label / "law.json", ctx.work / label / "law.json"))
-                tp = summary["packings"]["settled"]["steady_tau_over_P"]
-                tp_ref = ref_summary["packings"]["settled"]["steady_tau_over_P"]
+                tp = _tau_over_p(summary)
+                tp_ref = _tau_over_p(ref_summary)
                 row["tau_over_p"] = tp
                 row["err_tau_over_p_rel"] = abs(tp - tp_ref) / abs(tp_ref) if tp_ref else None
             else:
@@ -317,6 +330,11 @@ def shear_convergence(ctx):
             for k, v in runs.items()
         },
     }
+
+
+def _tau_over_p(summary):
+    (case,) = (v for k, v in summary["cases"].items() if k.startswith("shear_"))
+    return case["late_loading_tau_over_P"]
 
 
 def law_change(ref_path, path, n=40):

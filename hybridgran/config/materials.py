@@ -24,6 +24,14 @@ SCHEMA = {
     "contact.friction": Field(float, lo=0.0, hi=2.0, help="grain-grain Coulomb friction"),
     "contact.rolling_friction": Field(float, 0.0, lo=0.0, hi=1.0, help="rolling resistance (SDS)"),
     "contact.wall_friction": Field(float, lo=0.0, hi=2.0, help="grain-wall Coulomb friction"),
+    "contact.rolling_reference_stress_Pa": Field(
+        float,
+        500.0,
+        lo=0.0,
+        lo_open=True,
+        hi=1e9,
+        help="normal stress whose Hertz overlap sets the rolling stiffness kR of every deck (Fref = stress d^2)",
+    ),
     "meta.name": Field(str, "unnamed"),
     "meta.note": Field(str, ""),
 }
@@ -40,6 +48,7 @@ class Materials:
     friction: float
     rolling_friction: float
     wall_friction: float
+    rolling_reference_stress_Pa: float
     name: str
     note: str
     source: str

@@ -30,6 +30,8 @@ RIDGE = 1e-8  # relative Tikhonov term: keeps coefficients the data do not excit
 # mobilised friction): their coefficients are fitted non-negative, which keeps the small-strain
 # moduli positive; a post-peak softening is then not represented (it shows in the fit residual).
 NON_NEGATIVE = ("A1", "A2", "A4")
+COEFFICIENT_BOUND = 2.0  # |c| <= 2 x the group's stress scale (see fit_group)
+STRESS_LEVEL_EXPONENTS = np.round(np.arange(0.0, 1.51, 0.125), 3)  # searched by the training residual
 
 
 def normal_matrix(strain):
@@ -51,11 +53,12 @@ def shear_matrix(strain):
     return np.stack([np.stack([gxy, gzx, gyz], -1), np.stack([gyz, gxy, gzx], -1), np.stack([gzx, gyz, gxy], -1)], 1)
 
 
-def solve_states(strain, stress):
-    """A1..A6 (n, 6) and condition numbers (n, 2) of the per-state 3x3 systems (NaN when singular)."""
+def solve_states(strain, stress, sigma0=None):
+    """A1..A6 (n, 6) and condition numbers (n, 2) of the per-state 3x3 systems (NaN when singular);
+    stress is sigma - sigma0, P of eqs 4-6 that of the whole stress (sigma0 default 0)."""
     strain = np.atleast_2d(strain)
     stress = np.atleast_2d(stress)
-    p = np.linalg.norm(stress[:, :3], axis=1)
+    p = _pressure(stress, sigma0)
     out = np.full((len(strain), 6), np.nan)
     cond = np.full((len(strain), 2), np.inf)
     for g, (mat, rhs) in enumerate(
@@ -73,6 +76,21 @@ def solve_states(strain, stress):
             if np.isfinite(c) and c < 1e14:
                 out[i, 3 * g : 3 * g + 3] = np.linalg.solve(m, rhs[i])
     return out, cond
+
+
+def _pressure(stress, sigma0):
+    """P of eqs 4-6: the norm of the whole normal stress, sigma0 + (sigma - sigma0)."""
+    total = stress[:, :3] if sigma0 is None else stress[:, :3] + np.asarray(sigma0, float)[:, :3]
+    return np.linalg.norm(total, axis=1)
+
+
+def stress_level_factor(sigma0, stress_level):
+    """(P0 / reference)^exponent per state, P0 = |sigma0's normal stresses| (1 without a stress level)."""
+    if stress_level is None or sigma0 is None:
+        return 1.0
+    from hybridgran.constitutive.lawfile import level_factor
+
+    return level_factor(stress_level, np.linalg.norm(np.asarray(sigma0, float)[:, :3], axis=1))
 
 
 def _design(strain, rho, cfg, group, p=None):
@@ -96,10 +114,19 @@ def _design(strain, rho, cfg, group, p=None):
     return design.reshape(3 * n, 3 * nb)
 
 
-def fit_group(strain, stress, rho, weight, cfg, group, branch="loading"):
-    """Weighted LS for one group (0: A1-A3 from normal stresses, 1: A4-A6 from shear stresses)."""
-    p = np.linalg.norm(stress[:, :3], axis=1)
+def fit_group(strain, stress, rho, weight, cfg, group, branch="loading", sigma0=None, stress_level=None):
+    """Weighted LS for one group (0: A1-A3 from normal stresses, 1: A4-A6 from shear stresses).
+
+    Every coefficient is bounded by COEFFICIENT_BOUND times the group's stress scale (the largest
+    |stress change| in Pa for A1..A3, the largest |tau change| / P for A4..A6): a term may not reach
+    far beyond the data it describes, so no pair of large terms can cancel each other.
+    """
+    p = _pressure(stress, sigma0)
     design = _design(strain, rho, cfg, group, p)
+    if group == 0:
+        design = (
+            design * np.repeat(np.broadcast_to(stress_level_factor(sigma0, stress_level), (len(strain),)), 3)[:, None]
+        )
     target = stress[:, 3 * group : 3 * group + 3].reshape(-1)
     w = np.repeat(np.sqrt(weight), 3)
     a = design * w[:, None]
@@ -113,10 +140,13 @@ def fit_group(strain, stress, rho, weight, cfg, group, branch="loading"):
     b_aug = np.concatenate([b, np.zeros(a_s.shape[1])])
     nb = N_STRAIN_SCALES * N_DENSITY_POWERS
     bounded = branch == "loading"
+    ratio = np.abs(target.reshape(-1, 3)) / (p[:, None] if group == 1 else 1.0)
+    bound = COEFFICIENT_BOUND * float(np.max(ratio[np.isfinite(ratio)], initial=0.0) or 1.0)
     lower = np.concatenate(
-        [np.full(nb, 0.0 if bounded and COEFFICIENTS[3 * group + k] in NON_NEGATIVE else -np.inf) for k in range(3)]
+        [np.full(nb, 0.0 if bounded and COEFFICIENTS[3 * group + k] in NON_NEGATIVE else -bound) for k in range(3)]
     )
-    coef = lsq_linear(a_aug, b_aug, bounds=(lower, np.inf), method="bvls").x / scale
+    upper = np.full(3 * nb, bound)
+    coef = lsq_linear(a_aug, b_aug, bounds=(lower * scale, upper * scale), method="bvls").x / scale
     pred = design @ coef
     resid = pred - target
     rms = float(np.sqrt(np.average(resid**2, weights=np.repeat(weight, 3))))
@@ -149,20 +179,30 @@ def strain_config(strain, rho):
     }
 
 
-def fit_law(strain, stress, rho, branch, *, weight=None, normal_weight=None, provenance=None, description=""):
+def fit_law(
+    strain, stress, rho, branch, *, sigma0=None, stress_level=False, weight=None, provenance=None, description=""
+):
     """Fit loading and unloading branches; return a law dict (see :mod:`hybridgran.constitutive.lawfile`).
 
-    weight: per-state weights (default 1); normal_weight: per-state weights of the normal-stress
-    group (eqs 1-3) when it should lean on other states than the shear group, e.g. on the
-    oedometric compression path, the one path where A1 and A2 are determined (default: weight).
+    stress is sigma - sigma0 at strains from the reference state whose stress is sigma0 (n, 6) (default
+    0); weight: per-state weights (default 1). stress_level: also fit the law's "stress_level" extension,
+    A1..A3 scaled by (P0 / P_ref)^n with P0 = |sigma0's normal stresses|, P_ref their geometric mean
+    over the states and n the exponent of STRESS_LEVEL_EXPONENTS with the smallest training residual of
+    the normal stresses (loading and unloading together).
     """
     strain = np.asarray(strain, float)
     stress = np.asarray(stress, float)
     rho = np.asarray(rho, float)
     branch = np.asarray(branch)
     weight = np.ones(len(strain)) if weight is None else np.asarray(weight, float)
-    normal_weight = weight if normal_weight is None else np.asarray(normal_weight, float)
     cfg = strain_config(strain, rho)
+    level = None
+    if stress_level:
+        p0 = np.linalg.norm(np.asarray(sigma0, float)[:, :3], axis=1)
+        reference = float(np.exp(np.mean(np.log(p0[p0 > 0]))))
+        trials = [{"reference_Pa": reference, "exponent": float(n)} for n in STRESS_LEVEL_EXPONENTS]
+        level = min(trials, key=lambda t: _normal_residual(strain, stress, rho, branch, weight, cfg, sigma0, t))
+        level["form"] = "A1..A3 x (P0 / reference_Pa)^exponent, P0 = |normal stresses of sigma0|"
     branches, residuals = {}, {}
     for name in BRANCHES:
         sel = branch == name
@@ -170,9 +210,9 @@ def fit_law(strain, stress, rho, branch, *, weight=None, normal_weight=None, pro
             continue
         body = {}
         residuals[name] = {}
+        s0 = None if sigma0 is None else np.asarray(sigma0, float)[sel]
         for group in (0, 1):
-            w = (normal_weight if group == 0 else weight)[sel]
-            coefs, res = fit_group(strain[sel], stress[sel], rho[sel], w, cfg, group, name)
+            coefs, res = fit_group(strain[sel], stress[sel], rho[sel], weight[sel], cfg, group, name, s0, level)
             residuals[name]["normal" if group == 0 else "shear"] = res
             for k in range(3):
                 key = COEFFICIENTS[3 * group + k]
@@ -180,6 +220,26 @@ def fit_law(strain, stress, rho, branch, *, weight=None, normal_weight=None, pro
         branches[name] = body
     if "loading" not in branches:
         raise ValueError("not enough loading states to fit the law")
+    out = _law_dict(cfg, branches, residuals, provenance, description)
+    if level is not None:
+        out["stress_level"] = level
+    return out
+
+
+def _normal_residual(strain, stress, rho, branch, weight, cfg, sigma0, level):
+    """Squared residual of the normal stresses, both branches fitted with the stress level ``level``."""
+    total = 0.0
+    for name in BRANCHES:
+        sel = branch == name
+        if np.count_nonzero(sel) < 3 * N_STRAIN_SCALES * N_DENSITY_POWERS // 2:
+            continue
+        s0 = np.asarray(sigma0, float)[sel]
+        _, res = fit_group(strain[sel], stress[sel], rho[sel], weight[sel], cfg, 0, name, s0, level)
+        total += res["rms_Pa"] ** 2 * res["n_states"]
+    return total
+
+
+def _law_dict(cfg, branches, residuals, provenance, description):
     return {
         "format": FORMAT,
         "version": VERSION,
@@ -208,3 +268,49 @@ def fit_law(strain, stress, rho, branch, *, weight=None, normal_weight=None, pro
         "fit_residuals": residuals,
         "provenance": provenance or {},
     }
+
+
+def relative_rms(pred, target, reference=None):
+    """sqrt(mean((pred - target)^2)) / sqrt(mean(reference^2)) over every entry, reference = target by
+    default (NaN for a zero reference)."""
+    pred, target = np.asarray(pred, float), np.asarray(target, float)
+    ref = float(np.sqrt(np.mean(np.asarray(target if reference is None else reference, float) ** 2)))
+    return float(np.sqrt(np.mean((pred - target) ** 2)) / ref) if ref > 0 else float("nan")
+
+
+def fit_mu_i(points):
+    """mu(I) = mu_s + (mu_2 - mu_s) / (I0 / I + 1) (Jop, Forterre & Pouliquen 2006) by bounded least
+    squares in mu, and phi(I) = phi_max - b_phi I by linear least squares; the law file's "mu_i" section.
+
+    points: {inertial_number, mu, packing_fraction, normal_stress_Pa, plate_speed_mps: (n,)}, n >= 3.
+    """
+    from scipy.optimize import least_squares
+
+    from hybridgran.constitutive.lawfile import mu_of_inertial
+
+    inertial = np.asarray(points["inertial_number"], float)
+    mu = np.asarray(points["mu"], float)
+    phi = np.asarray(points["packing_fraction"], float)
+    if len(inertial) < 3 or not np.all(np.isfinite(inertial) & (inertial > 0) & np.isfinite(mu)):
+        raise ValueError(f"mu(I) needs >= 3 finite points with I > 0, got I = {inertial.tolist()}")
+
+    def residual(x):
+        mu_s, dmu, log_i0 = x
+        return mu_of_inertial({"mu_s": mu_s, "mu_2": mu_s + dmu, "I0": np.exp(log_i0)}, inertial) - mu
+
+    guess = (float(mu.min()), float(np.ptp(mu)) + 0.05, np.log(0.3))
+    fit = least_squares(residual, guess, bounds=([0.0, 0.0, np.log(1e-4)], [2.0, 2.0, np.log(10.0)]))
+    mu_s, dmu, log_i0 = fit.x
+    slope, intercept = np.polyfit(inertial, phi, 1)
+    out = {
+        "form": "mu(I) = mu_s + (mu_2 - mu_s) / (I0 / I + 1); phi(I) = phi_max - b_phi I",
+        "mu_s": float(mu_s),
+        "mu_2": float(mu_s + dmu),
+        "I0": float(np.exp(log_i0)),
+        "phi_max": float(intercept),
+        "b_phi": float(-slope),
+    }
+    out["relative_rms"] = relative_rms(mu_of_inertial(out, inertial), mu)
+    out["phi_rms"] = float(np.sqrt(np.mean((intercept + slope * inertial - phi) ** 2)))
+    out["points"] = {k: np.asarray(v).tolist() for k, v in points.items()}
+    return out

@@ -108,13 +108,18 @@ class Law:
             out[:, k] = np.einsum("nij,ij->n", phi, la.coef[b, k])
         return out
 
-    def stress(self, strain, rho_b, branch="loading"):
-        """Eqs 1-6 for strains (n, 6) and densities (n,): stresses (n, 6) in Pa, compressive positive."""
+    def stress(self, strain, rho_b, branch="loading", sigma0=None):
+        """Eqs 1-6 for strains (n, 6) from the reference state, densities (n,) and the reference stress
+        sigma0 (n, 6) (default 0): the stress change sigma - sigma0 (n, 6) in Pa, compressive positive.
+        P of eqs 4-6 is that of the whole stress, sigma0 + the normal stress change; A1..A3 carry
+        :meth:`stress_level_factor` of P0 = |sigma0's normal stresses|."""
         strain = np.atleast_2d(np.asarray(strain, float))
         e_n = np.linalg.norm(strain[:, :3], axis=1)
         e_s = np.linalg.norm(strain[:, 3:], axis=1)
         a = self.coefficients(e_n, e_s, rho_b, branch)
-        return stress_from_coefficients(a, strain)
+        sigma0 = np.zeros_like(strain) if sigma0 is None else np.broadcast_to(np.asarray(sigma0, float), strain.shape)
+        a[:, :3] *= self.stress_level_factor(np.linalg.norm(sigma0[:, :3], axis=1))[:, None]
+        return stress_from_coefficients(a, strain, sigma0)
 
     @property
     def valid_density_range(self):
@@ -128,20 +133,18 @@ class Law:
     def stress_level_factor(self, p0_Pa):
         """Factor on A1..A3 at the settled stress level P0 (Pa): (P0 / reference_Pa)^exponent, 1 without the
         optional "stress_level" section (the paper's law: A's of scalar strain and bulk density only)."""
-        section = self.data.get("stress_level")
-        if section is None:
-            return np.ones_like(np.asarray(p0_Pa, float))
-        p0 = np.maximum(np.asarray(p0_Pa, float), 1e-3 * section["reference_Pa"])
-        return (p0 / section["reference_Pa"]) ** section["exponent"]
+        return level_factor(self.data.get("stress_level"), p0_Pa)
 
 
-def stress_from_coefficients(a, strain):
-    """Eqs 1-6 with given A's (n, 6) and strains (n, 6) -> stresses (n, 6)."""
+def stress_from_coefficients(a, strain, sigma0=None):
+    """Eqs 1-6 with given A's (n, 6), strains (n, 6) and reference stress sigma0 (n, 6) (default 0) ->
+    stress changes (n, 6); P is the norm of the whole normal stress, sigma0 + change."""
     exx, eyy, ezz, gxy, gyz, gzx = strain.T
     sx = a[:, 0] * exx + a[:, 1] * (eyy + ezz) + a[:, 2] * (gxy + gzx)
     sy = a[:, 0] * eyy + a[:, 1] * (exx + ezz) + a[:, 2] * (gxy + gyz)
     sz = a[:, 0] * ezz + a[:, 1] * (eyy + exx) + a[:, 2] * (gzx + gyz)
-    p = np.sqrt(sx**2 + sy**2 + sz**2)
+    s0 = np.zeros((len(strain), 3)) if sigma0 is None else np.asarray(sigma0, float)[:, :3]
+    p = np.sqrt((s0[:, 0] + sx) ** 2 + (s0[:, 1] + sy) ** 2 + (s0[:, 2] + sz) ** 2)
     txy = (a[:, 3] * gxy + a[:, 4] * gzx + a[:, 5] * gyz) * p
     tyz = (a[:, 3] * gyz + a[:, 4] * gxy + a[:, 5] * gzx) * p
     tzx = (a[:, 3] * gzx + a[:, 4] * gyz + a[:, 5] * gxy) * p
@@ -233,6 +236,14 @@ def _validate_stress_level(section, source):
     n = section.get("exponent")
     if isinstance(n, bool) or not isinstance(n, (int, float)) or not 0 <= n <= 2:
         raise InputError(f"{source}: stress_level.exponent must be a number in [0, 2], got {_short(n)}")
+
+
+def level_factor(section, p0_Pa):
+    """(P0 / reference_Pa)^exponent of a "stress_level" section (P0 floored at 1e-3 reference); 1 for None."""
+    if section is None:
+        return np.ones_like(np.asarray(p0_Pa, float))
+    p0 = np.maximum(np.asarray(p0_Pa, float), 1e-3 * section["reference_Pa"])
+    return (p0 / section["reference_Pa"]) ** section["exponent"]
 
 
 def mu_of_inertial(mu_i, inertial):

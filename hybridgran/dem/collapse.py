@@ -183,6 +183,7 @@ def deck_variables(scene, materials, engine):
         "mu": materials.friction,
         "muw": materials.wall_friction,
         "mur": materials.rolling_friction,
+        "sigref": materials.rolling_reference_stress_Pa,
         "dt": time_step(scene, materials),
         "t_max": dem["t_end_s"],
         "output_dt": dem["output_interval_s"],

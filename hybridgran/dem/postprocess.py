@@ -12,7 +12,7 @@ from itertools import zip_longest
 import numpy as np
 from tqdm import tqdm
 
-from hybridgran.dem.cellstate import COMPONENTS, StrainIntegrator, cell_state
+from hybridgran.dem.cellstate import COMPONENTS, Cell, StrainIntegrator, cell_state
 from hybridgran.errors import InputError
 from hybridgran.io.dumps import iter_frames, split_mapping
 from hybridgran.io.files import output_folder, write_csv, write_json
@@ -58,13 +58,16 @@ def _frame_time(atoms_frame, contacts_frame, dt, atoms_path):
     return atoms_frame.timestep * dt, "timestep x dt"
 
 
-def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, face_width=None, dt=None, progress=True):
+def postprocess_dumps(
+    atoms_path, contacts_path, cell, out_dir, mapping=None, face_width=None, dt=None, progress=True, follow_box_xy=False
+):
     """Write ``cell_states.csv`` and ``summary.json`` for ``cell`` (:class:`Cell`); return the summary.
 
     mapping: {role: column name} for either dump (see :mod:`hybridgran.io.dumps`); face_width: slab
     thickness in m for the face velocities (default: one mean particle diameter of the first frame);
     dt: time step in s, used when the dumps carry no ITEM: TIME. Strains integrate from the first frame
-    (trapezoid rule, :class:`~hybridgran.dem.cellstate.StrainIntegrator`).
+    (trapezoid rule, :class:`~hybridgran.dem.cellstate.StrainIntegrator`). follow_box_xy: the cell's x and
+    y extent is each frame's box (a cell spanning a periodic box that deforms, as in the lateral path).
     """
     if dt is not None and not dt > 0:
         raise InputError(f"--dt must be > 0 s, got {dt}")
@@ -84,6 +87,9 @@ def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, fa
         time_s, time_source = _frame_time(atoms, contacts, dt, atoms_path)
         if face_width is None:
             face_width = 2.0 * float(np.mean(atoms.columns["radius"]))
+        if follow_box_xy:
+            box = np.asarray(atoms.box, float)
+            cell = Cell((box[0, 0], box[1, 0], cell.lo[2]), (box[0, 1], box[1, 1], cell.hi[2]))
         try:
             state = cell_state(atoms.columns, contacts.columns, atoms.box, cell, atoms.periodic, face_width)
             eps6 = integrator.add(time_s, state["grad"])

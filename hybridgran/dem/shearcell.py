@@ -1,80 +1,111 @@
-"""Drive the DEM shear cell (lammps_inputs/shear_settle.in + shear_cell.in) for the three initial
-packings of the paper, post-process every dumped state, solve A1..A6 and fit the law.
+"""Drive the DEM shear cell (lammps_inputs/shear_settle.in + shear_cell.in): the runs of a calibration
+(:class:`ShearCase`: an initial packing, a normal stress, a load path, a plate speed), and the states
+of one run (strain, stress - sigma0, density, A's).
 
-Protocol (paper section 2.1, our choices documented in the README):
-- one bed is placed at random and settled under gravity (periodic in x and y);
-- packings "settled", "remove5", "remove7": that bed with 0 %, 5 %, 7 % of the grains removed
-  uniformly at random (seeded), resettled briefly;
-- rough plates of frozen grains cut from the bed (bottom fixed, top a rigid plate free in z under a
-  constant normal stress sigmaN; gravity off during the test, so the cell is homogeneous);
-- oedometric compression (stress ramped to sigmaN), then the top plate moved at +Vs (loading) and
-  reversed at -Vs (unloading).
+Protocol (paper section 2.1, our choices documented in docs/model.md):
+- beds placed at random and settled under gravity (periodic in x and y): "settled" with the grains'
+  friction, "dense" deposited frictionless (friction switched on for the test), the usual way to
+  reach the dense random packings a tapped or vibrated bed has (Agnolin & Roux 2007, Phys. Rev. E 76,
+  061302);
+- packings "remove5", "remove7": the settled bed with 5 %, 7 % of the grains removed uniformly at
+  random (seeded), resettled briefly;
+- rough plates of frozen grains cut from the bed (bottom fixed, top free in z under a constant normal
+  stress sigmaN; gravity off during the test, so the cell is homogeneous);
+- oedometric compression (stress ramped to sigmaN), then one load path at constant sigmaN, loaded and
+  unloaded: simple shear (top plate at +Vs, then -Vs) or lateral compression and extension (the
+  periodic box compressed in x, then brought back); the steady-flow runs of mu(I) shear only.
 Strain is measured from the first dumped state (the settled bed), from the displacements of the cell's
 face grains that the deck follows at every DEM step (strain.txt), and the stress fitted is
 sigma - sigma0 with sigma0 the geostatic stress of that state, both in the measurement cell.
 """
 
 import math
-import time
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hybridgran import engines
 from hybridgran.errors import InputError
-from hybridgran.io.console import progress_wanted
-from hybridgran.io.files import output_folder, read_csv, write_csv, write_json
+from hybridgran.io.files import read_csv, write_json
 
-PACKINGS = {"settled": 0.0, "remove5": 0.05, "remove7": 0.07}
+# initial packing -> (bed preparation, fraction of grains removed)
+PACKINGS = {
+    "dense": ("frictionless", 0.0),
+    "settled": ("settled", 0.0),
+    "remove5": ("settled", 0.05),
+    "remove7": ("settled", 0.07),
+}
+# bed preparation -> contact parameters that differ from the materials' during the deposition
+BEDS = {"settled": {}, "frictionless": {"mu": 0.0, "mur": 0.0}}
+PATHS = ("shear", "lateral", "steady")
 STRAIN_COLUMNS = ("exx", "eyy", "ezz", "gxy", "gyz", "gzx")
 STRESS_COLUMNS = ("sxx_Pa", "syy_Pa", "szz_Pa", "sxy_Pa", "syz_Pa", "szx_Pa")
-SHEAR_PATH_NORMAL_WEIGHT = 0.05
+KINETIC_COLUMNS = ("sxx_kin_Pa", "syy_kin_Pa", "szz_kin_Pa", "sxy_kin_Pa", "syz_kin_Pa", "szx_kin_Pa")
+SETTLED_PACKING = 0.59  # to estimate the gap before a run (the plate speed for a target inertial number)
+PLATE_D = 2.0  # plate thickness in grain diameters (shear_cell.in's ${plate})
 
 
 @dataclass(frozen=True)
 class ShearPreset:
-    """Sizes and rates of one shear-cell protocol (SI)."""
+    """Sizes, stresses and rates of one calibration protocol (SI)."""
 
     name: str
     natoms: int  # grains placed before removal
     nx: int  # periodic box length in x, grain diameters
     ny: int  # periodic box length in y, grain diameters
-    velocity_mps: float  # Vs of the top plate
-    gamma: float  # nominal shear strain of loading (and of unloading)
-    sigma_n_Pa: float  # normal stress on the top plate
-    nstates: int  # states dumped per shear stage
+    normal_stresses_Pa: tuple  # sigmaN of the runs
+    heldout_stress_Pa: float | None  # the normal stress whose states are held out of the fit (the test set)
+    inertial_number: float  # target I of the quasi-static paths: sets the plate speed at each sigmaN
+    gamma: float  # nominal shear strain of loading (and of unloading), shear path
+    lateral_strain: float  # compressive strain in x of loading (and back), lateral path
+    steady_inertial_numbers: tuple  # target I of the steady-flow runs of mu(I) (settled packing)
+    steady_gamma: float  # nominal shear strain of a steady-flow run
+    nstates: int  # states dumped per loading or unloading stage
     dt_factor: float  # time step / Rayleigh time
     cell_height_d: float  # measurement cell height, grain diameters (full periodic x, y extent)
     tcomp_s: float  # compression stage duration
+    packings: tuple = tuple(PACKINGS)
+    paths: tuple = ("shear", "lateral")  # the quasi-static load paths
+    velocity_mps: float | None = None  # a fixed plate speed for the quasi-static paths (default: from I)
 
 
 PRESETS = {
-    # CI-sized: 10 mm/s keeps the inertial number ~1e-3 (quasi-static).
+    # CI-sized: a smaller cell, fewer states, the quasi-static paths at I = 5e-3 (mu(I) of glass beads
+    # is within 1 % of mu_s there: Jop et al. 2006, I0 = 0.28); the same packings, stresses and paths.
     "quick": ShearPreset(
         name="quick",
-        natoms=1500,
-        nx=12,
-        ny=8,
-        velocity_mps=0.01,
-        gamma=0.15,
-        sigma_n_Pa=500.0,
-        nstates=40,
+        natoms=700,
+        nx=8,
+        ny=6,
+        normal_stresses_Pa=(100.0, 300.0, 900.0),
+        heldout_stress_Pa=300.0,
+        inertial_number=5e-3,
+        gamma=0.1,
+        lateral_strain=0.03,
+        steady_inertial_numbers=(5e-3, 2e-2, 5e-2, 1e-1),
+        steady_gamma=0.3,
+        nstates=16,
         dt_factor=0.2,
         cell_height_d=4.0,
-        tcomp_s=0.01,
+        tcomp_s=0.005,
     ),
-    # the paper's protocol: Vs = 1 mm/s in the same cell as "quick", to a larger strain and back.
+    # the paper's protocol (Vs = 1 mm/s at the lowest stress, the same inertial number at the others) in
+    # a 12 x 8 d cell, the normal stresses spanning the collapse bed (0 to ~870 Pa at its base); the
+    # shear strain 0.15 is past the peak friction (gamma ~ 0.05-0.1) into the steady flow.
     "paper": ShearPreset(
         name="paper",
         natoms=1500,
         nx=12,
         ny=8,
-        velocity_mps=0.001,
-        gamma=0.2,
-        sigma_n_Pa=500.0,
-        nstates=60,
+        normal_stresses_Pa=(100.0, 300.0, 900.0),
+        heldout_stress_Pa=300.0,
+        inertial_number=5e-4,
+        gamma=0.15,
+        lateral_strain=0.04,
+        steady_inertial_numbers=(1e-3, 3e-3, 1e-2, 1e-1),
+        steady_gamma=0.3,
+        nstates=40,
         dt_factor=0.2,
         cell_height_d=4.0,
         tcomp_s=0.02,
@@ -82,14 +113,65 @@ PRESETS = {
 }
 
 
+@dataclass(frozen=True)
+class ShearCase:
+    """One shear-cell run: a packing brought to sigmaN and taken along one path at one plate speed."""
+
+    packing: str
+    sigma_n_Pa: float
+    path: str
+    velocity_mps: float
+    target_inertial_number: float
+    strain: float  # gamma (shear, steady) or the lateral strain
+    unload: bool
+
+    @property
+    def name(self):
+        tail = f"_I{self.target_inertial_number:.0e}" if self.path == "steady" else ""
+        return f"{self.path}_{self.sigma_n_Pa:g}Pa_{self.packing}{tail}"
+
+
+def gap_estimate_m(preset, materials):
+    """The plates' gap of a settled bed of the preset (before the run measures it)."""
+    d = materials.diameter_m
+    height = preset.natoms * math.pi / 6 * d**3 / (SETTLED_PACKING * preset.nx * preset.ny * d * d)
+    return height - 2 * PLATE_D * d
+
+
+def plate_speed(preset, materials, sigma_n, inertial):
+    """Vs giving the inertial number I = (Vs / gap) d / sqrt(sigmaN / rho_p) (GDR MiDi 2004)."""
+    d = materials.diameter_m
+    return inertial * math.sqrt(sigma_n / materials.density_kgm3) * gap_estimate_m(preset, materials) / d
+
+
+def cases_of(preset, materials):
+    """Every run of a preset: each packing at each sigmaN on the shear and lateral paths (quasi-static),
+    and the settled packing's steady-flow runs at each sigmaN and target I."""
+    out = []
+    for sigma in preset.normal_stresses_Pa:
+        v = preset.velocity_mps or plate_speed(preset, materials, sigma, preset.inertial_number)
+        inertial = inertial_number(
+            v, gap_estimate_m(preset, materials), materials.diameter_m, sigma, materials.density_kgm3
+        )
+        for packing in preset.packings:
+            for path in preset.paths:
+                strain = preset.gamma if path == "shear" else preset.lateral_strain
+                out.append(ShearCase(packing, sigma, path, v, inertial, strain, True))
+        if "settled" in preset.packings:
+            for target in preset.steady_inertial_numbers:
+                v = plate_speed(preset, materials, sigma, target)
+                out.append(ShearCase("settled", sigma, "steady", v, target, preset.steady_gamma, False))
+    return out
+
+
 def inertial_number(velocity_mps, gap_m, diameter_m, pressure_Pa, density_kgm3):
     """I = gamma_dot d / sqrt(P / rho_p) (GDR MiDi 2004): < 1e-3 is quasi-static."""
     return (velocity_mps / gap_m) * diameter_m / math.sqrt(pressure_Pa / density_kgm3)
 
 
-def _material_vars(materials, preset):
-    """The -var values both shear decks share: materials, and the normal stress that sets the contact
-    model's reference force (Fref = sigmaN d^2 in the decks), so the bed settles with the same contacts."""
+def material_vars(materials):
+    """The -var values every shear deck shares: the materials, with the rolling reference stress that sets
+    the contact model's rolling stiffness (Fref = sigref d^2, the same in every deck)."""
     return {
         "d": materials.diameter_m,
         "rho": materials.density_kgm3,
@@ -99,13 +181,14 @@ def _material_vars(materials, preset):
         "mu": materials.friction,
         "muw": materials.wall_friction,
         "mur": materials.rolling_friction,
-        "sigmaN": preset.sigma_n_Pa,
+        "sigref": materials.rolling_reference_stress_Pa,
     }
 
 
-def settle_bed(preset, materials, seed, out_dir, nprocs=1, progress=None):
+def settle_bed(preset, materials, bed, seed, out_dir, nprocs=1, progress=None):
+    """Deposit and settle one bed (``bed`` in BEDS: its preparation contact parameters) -> settled.data."""
     variables = dict(
-        _material_vars(materials, preset),
+        material_vars(materials),
         spread=materials.size_spread,
         nx=preset.nx,
         ny=preset.ny,
@@ -115,18 +198,23 @@ def settle_bed(preset, materials, seed, out_dir, nprocs=1, progress=None):
         inputs=engines.DECK_DIR,
         outdir=".",
     )
+    variables.update(BEDS[bed])
     deck = engines.deck_path("shear_settle.in")
     return _run_once(deck, variables, out_dir, out_dir / "settled.data", nprocs, progress)
 
 
-def shear_packing(preset, materials, seed, removal, settled_data, out_dir, nprocs=1, progress=None):
+def run_case(preset, case, materials, seed, settled_data, out_dir, nprocs=1, progress=None):
+    """One shear-cell run (:class:`ShearCase`) from a settled bed; the removal seed is ``seed``."""
     variables = dict(
-        _material_vars(materials, preset),
+        material_vars(materials),
         seed=seed,
-        remove=removal,
-        Vs=preset.velocity_mps,
-        gamma=preset.gamma,
-        ungamma=preset.gamma,
+        remove=PACKINGS[case.packing][1],
+        sigmaN=case.sigma_n_Pa,
+        Vs=case.velocity_mps,
+        path="lateral" if case.path == "lateral" else "shear",
+        gamma=case.strain,
+        ungamma=case.strain if case.unload else 0.0,
+        elat=case.strain,
         tcomp=preset.tcomp_s,
         dtfac=preset.dt_factor,
         nstates=preset.nstates,
@@ -192,9 +280,11 @@ def deck_strains(path, steps):
     return strain - strain[0]
 
 
-def states_of_packing(name, run_dir, preset):
-    """One packing's states: strain from the deck's strain.txt (exact to the DEM step), stress - sigma0 and
-    density from the dumps (eq 7, the post-processor), A's, branches."""
+def states_of_case(case, run_dir):
+    """One run's states along its load path, from the confined state that starts it (the end of the
+    compression to sigmaN, the shear cell's counterpart of a bed's settled geostatic state): strain from
+    the deck's strain.txt (exact to the DEM step), stress - sigma0 and density from the dumps (eq 7, the
+    post-processor), A's, branches. Returns (rows, geometry, total stress (n, 6), kinetic stress (n, 6))."""
     from hybridgran.constitutive.fit import solve_states
     from hybridgran.dem.postprocess import postprocess_dumps
 
@@ -207,37 +297,32 @@ def states_of_packing(name, run_dir, preset):
         face_width=geometry["facew"],
         dt=geometry["dt"],
         progress=False,
+        follow_box_xy=True,
     )
     cs = read_csv(run_dir / "post" / "cell_states.csv")  # its strains: dump-integrated, kept for comparison
+    start = int(np.flatnonzero(cs["timestep"] <= geometry["loading"])[-1])  # the last state of compression
+    cs = {k: np.asarray(v)[start:] for k, v in cs.items()}
     step = cs["timestep"]
     strain = deck_strains(run_dir / "strain.txt", step)
     stress_total = np.column_stack([cs[c] for c in STRESS_COLUMNS])
+    kinetic = np.column_stack([cs[c] for c in KINETIC_COLUMNS])
     sigma0 = stress_total[0]
     stress = stress_total - sigma0
-    branch = np.where(step >= geometry["unloading"], "unloading", "loading")
-    stage = np.where(
-        step >= geometry["unloading"], "unloading", np.where(step >= geometry["loading"], "shear", "compression")
-    )
-    t_load = (step - geometry["loading"]) * geometry["dt"]
-    t_unload = (step - geometry["unloading"]) * geometry["dt"]
-    v = preset.velocity_mps
-    shear_disp = np.where(
-        stage == "compression",
-        0.0,
-        np.where(
-            stage == "shear",
-            v * t_load,
-            v * (geometry["unloading"] - geometry["loading"]) * geometry["dt"] - v * t_unload,
-        ),
-    )
-    a, cond = solve_states(strain, stress)
+    unloading_from = geometry.get("unloading", np.inf)
+    loaded = step > geometry["loading"]
+    branch = np.where(step >= unloading_from, "unloading", "loading")
+    stage = np.where(step >= unloading_from, "unloading", np.where(loaded, "loading", "compression"))
+    a, cond = solve_states(strain, stress, np.broadcast_to(sigma0, stress.shape))
     n = len(step)
     rows = {
-        "packing": np.full(n, name),
+        "case": np.full(n, case.name),
+        "packing": np.full(n, case.packing),
+        "normal_stress_Pa": np.full(n, case.sigma_n_Pa),
+        "path": np.where(loaded, case.path, "compression"),
+        "plate_speed_mps": np.full(n, case.velocity_mps),
         "branch": branch,
         "stage": stage,
         "time_s": (step - step[0]) * geometry["dt"],
-        "shear_disp_m": shear_disp,
     }
     rows.update({c: strain[:, i] for i, c in enumerate(STRAIN_COLUMNS)})
     rows.update({c: stress[:, i] for i, c in enumerate(STRESS_COLUMNS)})
@@ -248,160 +333,4 @@ def states_of_packing(name, run_dir, preset):
         rows[f"A{k + 1}"] = a[:, k]
     rows["cond_normal"] = cond[:, 0]
     rows["cond_shear"] = cond[:, 1]
-    return rows, geometry, stress_total
-
-
-def _concat(tables):
-    return {k: np.concatenate([np.asarray(t[k]) for t in tables]) for k in tables[0]}
-
-
-def _bar(desc, position):
-    from tqdm import tqdm
-
-    bar = tqdm(desc=desc, unit="step", position=position, leave=False, dynamic_ncols=True)
-
-    def update(step):
-        bar.update(max(0, step - bar.n))
-
-    return bar, update
-
-
-def calibrate(
-    preset="quick",
-    packings=tuple(PACKINGS),
-    out_dir="calibration",
-    materials=None,
-    seed=12345,
-    jobs=2,
-    nprocs=1,
-    progress=True,
-    overrides=None,
-):
-    """Run the shear cell for each packing, solve the A's at every state, fit and write the law.
-
-    Writes out_dir/states.csv, law.json, summary.json and figures; returns the summary dict.
-    """
-    from hybridgran import __version__
-    from hybridgran.config.materials import load_materials
-    from hybridgran.constitutive.fit import ILL_CONDITIONED, fit_law
-    from hybridgran.constitutive.lawfile import Law
-
-    if preset not in PRESETS:
-        raise InputError(f"--preset {preset!r}: allowed {sorted(PRESETS)}")
-    lammps = engines.get("lammps")
-    cfg = replace(PRESETS[preset], **(overrides or {}))
-    unknown = [p for p in packings if p not in PACKINGS]
-    if unknown or not packings:
-        raise InputError(f"--packing {','.join(packings)}: allowed values {list(PACKINGS)}")
-    materials = materials if materials is not None else load_materials()
-    out_dir = output_folder(out_dir)
-    start = time.perf_counter()
-    show = progress and progress_wanted()
-
-    def run_with_bar(fn, desc, position, *args):
-        bar, update = _bar(desc, position) if show else (None, None)
-        try:
-            return fn(*args, progress=update)
-        finally:
-            if bar is not None:
-                bar.close()
-
-    lammps_time = run_with_bar(
-        lambda progress: settle_bed(cfg, materials, seed, out_dir / "settle", nprocs, progress=progress),
-        "settling bed",
-        0,
-    )
-    settled = out_dir / "settle" / "settled.data"
-
-    def one(item):
-        i, name = item
-        return run_with_bar(
-            lambda progress: shear_packing(
-                cfg, materials, seed + 1 + i, PACKINGS[name], settled, out_dir / name, nprocs, progress=progress
-            ),
-            f"shear {name}",
-            i,
-        )
-
-    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        lammps_time += sum(pool.map(one, enumerate(packings)))
-
-    tables, per_packing = [], {}
-    for name in packings:
-        rows, geometry, stress_total = states_of_packing(name, out_dir / name, cfg)
-        tables.append(rows)
-        per_packing[name] = _packing_summary(rows, geometry, stress_total, cfg, materials)
-    states = _concat(tables)
-    strain = np.column_stack([states[c] for c in STRAIN_COLUMNS])
-    stress = np.column_stack([states[c] for c in STRESS_COLUMNS])
-    weight = (np.linalg.norm(strain, axis=1) > 0).astype(float)  # state 0 of each packing is the reference
-    # A1, A2 from the oedometric compression path; at constant sigmaN the shear path's normal stresses
-    # are set by the load, not by eqs 1-3, so they only inform A3 (they are down-weighted, not dropped)
-    normal_weight = weight * np.where(states["stage"] == "compression", 1.0, SHEAR_PATH_NORMAL_WEIGHT)
-    provenance = {
-        "hybridgran_version": __version__,
-        "lammps_version": lammps.version(),
-        "preset": asdict(cfg),
-        "packings": list(packings),
-        "seed": seed,
-        "materials": materials.as_dict(),
-        "stress_reference": "sigma - sigma0, sigma0 = cell stress of the settled state (state 0)",
-        "strain_reference": "integrated from the settled state (state 0)",
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    law_data = fit_law(
-        strain,
-        stress,
-        states["bulk_density_kgm3"],
-        states["branch"],
-        weight=weight,
-        normal_weight=normal_weight,
-        provenance=provenance,
-        description=f"A1..A6 fitted to the DEM shear cell, preset {preset}",
-    )
-    law = Law(law_data)
-    law.save(out_dir / "law.json")
-    write_csv(out_dir / "states.csv", states)
-    n_ill = int(np.count_nonzero((states["cond_normal"] > ILL_CONDITIONED) | (states["cond_shear"] > ILL_CONDITIONED)))
-    summary = {
-        "preset": preset,
-        "packings": per_packing,
-        "n_states": len(states["time_s"]),
-        "n_ill_conditioned_states": n_ill,
-        "ill_conditioned_threshold": ILL_CONDITIONED,
-        "n_particles": {k: v["n_particles"] for k, v in per_packing.items()},
-        "wall_time_s": time.perf_counter() - start,
-        "lammps_time_s": lammps_time,
-        "fit_residuals": law_data["fit_residuals"],
-        "law": str(out_dir / "law.json"),
-        "materials": materials.as_dict(),
-        "contact_model": engines.contact_model(
-            "lammps", _material_vars(materials, cfg), out_dir / "settle" / lammps.log_name
-        ),
-        "lammps_version": lammps.version(),
-    }
-    from hybridgran.io.figures import plot_calibration
-
-    summary["figures"] = plot_calibration(states, law, out_dir)
-    write_json(out_dir / "summary.json", summary)
-    return summary
-
-
-def _packing_summary(rows, geometry, stress_total, cfg, materials):
-    shear = rows["stage"] == "shear"
-    p_total = np.linalg.norm(stress_total[:, :3], axis=1)
-    late = shear & (rows["shear_disp_m"] > 0.5 * cfg.gamma * geometry["gap"])
-    tau_over_p = np.abs(stress_total[late, 5]) / p_total[late] if np.any(late) else np.array([np.nan])
-    friction = np.abs(stress_total[late, 5]) / stress_total[late, 2] if np.any(late) else np.array([np.nan])
-    return {
-        "packing_fraction_initial": float(rows["packing_fraction"][0]),
-        "packing_fraction_sheared_start": float(rows["packing_fraction"][np.argmax(shear)]) if np.any(shear) else None,
-        "bulk_density_initial_kgm3": float(rows["bulk_density_kgm3"][0]),
-        "n_particles": int(geometry["natoms"]),
-        "gap_m": geometry["gap"],
-        "inertial_number": inertial_number(
-            cfg.velocity_mps, geometry["gap"], materials.diameter_m, cfg.sigma_n_Pa, materials.density_kgm3
-        ),
-        "steady_tau_over_P": float(np.mean(tau_over_p)),
-        "steady_friction_tau_over_szz": float(np.mean(friction)),
-    }
+    return rows, geometry, stress_total, kinetic

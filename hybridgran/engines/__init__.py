@@ -66,7 +66,7 @@ def deck_parameters(log):
 
 
 # the -var inputs of lammps_inputs/granular_model.in (and of its LIGGGHTS mapping), and what it prints
-CONTACT_INPUTS = ("E", "rest", "nu", "mu", "muw", "mur", "d")
+CONTACT_INPUTS = ("E", "rest", "nu", "mu", "muw", "mur", "sigref", "d")
 CONTACT_DERIVED = ("Fref", "kR", "xgt")
 
 

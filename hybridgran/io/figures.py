@@ -72,13 +72,16 @@ def stacked_panels(n, data_aspect=None, width_in=7.0):
     return fig, axes[:, 0], cax
 
 
-def plot_calibration(states, law, out_dir):
-    """Write fig1_coefficients.png and fig2_stress_history.png; return their paths."""
+def plot_calibration(states, law, out_dir, mu_points=None):
+    """Write fig1_coefficients.png, fig2_stress_history.png and (with mu_points) fig3_mu_i.png; return their paths."""
     out_dir = Path(out_dir)
-    return [
+    paths = [
         str(_fig1(states, law, out_dir / "fig1_coefficients.png")),
         str(_fig2(states, law, out_dir / "fig2_stress_history.png")),
     ]
+    if mu_points is not None and law.mu_i is not None and len(mu_points["mu"]):
+        paths.append(str(_fig3(mu_points, law.mu_i, out_dir / "fig3_mu_i.png")))
+    return paths
 
 
 def _fig1(states, law, path):
@@ -119,31 +122,92 @@ def _fig1(states, law, path):
     return save_png(fig, path)
 
 
-def _fig2(states, law, path):
-    plt = pyplot()
+def _law_stress(states, law):
     strain = np.column_stack([states[c] for c in ("exx", "eyy", "ezz", "gxy", "gyz", "gzx")])
-    stress = np.column_stack([states[c] for c in ("sxx_Pa", "syy_Pa", "szz_Pa", "sxy_Pa", "syz_Pa", "szx_Pa")])
+    sigma0 = np.column_stack([states[c] for c in ("s0xx_Pa", "s0yy_Pa", "s0zz_Pa", "s0xy_Pa", "s0yz_Pa", "s0zx_Pa")])
     rho = np.asarray(states["bulk_density_kgm3"])
     branch = np.asarray(states["branch"])
-    pred = np.empty_like(stress)
+    pred = np.empty_like(strain)
     for name in ("loading", "unloading"):
         sel = branch == name
         if np.any(sel):
-            pred[sel] = law.stress(strain[sel], rho[sel], name)
-    packings = list(dict.fromkeys(states["packing"]))
-    fig, axes = plt.subplots(len(packings), 1, figsize=(9, 3.2 * len(packings)), squeeze=False)
-    for ax, name in zip(axes[:, 0], packings):
-        sel = np.asarray(states["packing"]) == name
-        t = np.asarray(states["time_s"])[sel]
-        for j, (label, colour) in enumerate(
-            (("$\\sigma_{xx}$", "C0"), ("$\\sigma_{zz}$", "C2"), ("$\\tau_{zx}$", "C3"))
-        ):
-            col = (0, 2, 5)[j]
-            ax.plot(t, stress[sel, col], "o", ms=3, color=colour, label=f"DEM {label}")
-            ax.plot(t, pred[sel, col], "-", color=colour, label=f"law {label}")
-        ax.set_title(f"{name}: stress minus sigma0 along compression, loading, unloading")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("stress (Pa)")
-        ax.legend(ncol=3, fontsize=7)
+            pred[sel] = law.stress(strain[sel], rho[sel], name, sigma0[sel])
+    return pred
+
+
+def _fig2(states, law, path):
+    """DEM stress (sigma - sigma0) against the law along each run, one panel per normal stress and load
+    path (every packing in it; the first packing drawn solid), its relative RMS in the title."""
+    from hybridgran.constitutive.fit import relative_rms
+
+    plt = pyplot()
+    stress = np.column_stack([states[c] for c in ("sxx_Pa", "syy_Pa", "szz_Pa", "sxy_Pa", "syz_Pa", "szx_Pa")])
+    pred = _law_stress(states, law)
+    sigmas = sorted(set(np.asarray(states["normal_stress_Pa"]).tolist()))
+    case = np.asarray(states["case"]).astype(str)
+    paths = ("shear", "lateral")
+    fig, axes = plt.subplots(len(sigmas), 2, figsize=(11, 2.9 * len(sigmas)), squeeze=False)
+    for r, sigma in enumerate(sigmas):
+        for c, run_path in enumerate(paths):
+            ax = axes[r, c]
+            runs = sorted({k for k in case if k.startswith(f"{run_path}_{sigma:g}Pa_")})
+            sel_all = np.isin(case, runs)
+            for i, run in enumerate(runs):
+                sel = case == run
+                t = np.asarray(states["time_s"])[sel]
+                for col, label, colour in (
+                    (0, "$\\sigma_{xx}$", "C0"),
+                    (2, "$\\sigma_{zz}$", "C2"),
+                    (5, "$\\tau_{zx}$", "C3"),
+                ):
+                    style = dict(alpha=1.0 if i == 0 else 0.35, color=colour)
+                    ax.plot(t, stress[sel, col], "o", ms=2, label=f"DEM {label}" if i == 0 else None, **style)
+                    ax.plot(t, pred[sel, col], "-", lw=1, label=f"law {label}" if i == 0 else None, **style)
+            held = bool(np.any(np.asarray(states["heldout"])[sel_all]))
+            err_n = relative_rms(pred[sel_all, :3], stress[sel_all, :3]) if sel_all.any() else float("nan")
+            err_s = relative_rms(pred[sel_all, 3:], stress[sel_all, 3:]) if sel_all.any() else float("nan")
+            ax.set_title(
+                f"{run_path}, $\\sigma_N$ = {sigma:g} Pa{' (held out)' if held else ''}: rel. RMS normal "
+                f"{err_n:.2f}, shear {err_s:.2f}",
+                fontsize=9,
+            )
+            ax.set_xlabel("time (s)")
+            ax.set_ylabel("stress - $\\sigma_0$ (Pa)")
+            if r == 0 and c == 0:
+                ax.legend(ncol=3, fontsize=7)
+    fig.suptitle(
+        f"every packing ({', '.join(dict.fromkeys(np.asarray(states['packing']).tolist()))}; the first solid)",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    return save_png(fig, path)
+
+
+def _fig3(points, mu_i, path):
+    """mu and packing against the inertial number: the steady DEM points by normal stress, the fitted mu(I)."""
+    from hybridgran.constitutive.lawfile import mu_of_inertial, phi_of_inertial
+
+    plt = pyplot()
+    inertial = np.asarray(points["inertial_number"], float)
+    grid = np.geomspace(min(inertial.min(), 1e-4), max(inertial.max(), 0.2), 100)
+    fig, (ax_mu, ax_phi) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for k, sigma in enumerate(sorted(set(np.asarray(points["normal_stress_Pa"]).tolist()))):
+        sel = np.asarray(points["normal_stress_Pa"]) == sigma
+        ax_mu.plot(inertial[sel], np.asarray(points["mu"])[sel], "o", color=f"C{k}", label=f"DEM, {sigma:g} Pa")
+        ax_phi.plot(inertial[sel], np.asarray(points["packing_fraction"])[sel], "o", color=f"C{k}")
+    ax_mu.plot(
+        grid,
+        mu_of_inertial(mu_i, grid),
+        "k-",
+        label=(f"$\\mu_s$={mu_i['mu_s']:.3f}, $\\mu_2$={mu_i['mu_2']:.3f}, $I_0$={mu_i['I0']:.3g}"),
+    )
+    ax_phi.plot(
+        grid, phi_of_inertial(mu_i, grid), "k-", label=f"$\\phi$ = {mu_i['phi_max']:.3f} - {mu_i['b_phi']:.3f} I"
+    )
+    for ax, label in ((ax_mu, "$\\mu = \\tau_{zx} / \\sigma_{zz}$"), (ax_phi, "packing fraction")):
+        ax.set_xscale("log")
+        ax.set_xlabel("inertial number I")
+        ax.set_ylabel(label)
+        ax.legend(fontsize=8)
     fig.tight_layout()
     return save_png(fig, path)
