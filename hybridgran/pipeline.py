@@ -6,12 +6,21 @@ SPH and the DEM run the same bed: the scene as the cross-check's quick preset si
 bed at half size, same aspect ratio and channel), so the report compares like with like.
 """
 
+import contextlib
 import time
 
+from hybridgran.io import runlog
+from hybridgran.io.console import say
 
+
+@contextlib.contextmanager
 def _stage(number, text):
-    print(f"[{number}/4] {text}", flush=True)
-    return time.perf_counter()
+    """One stage: its progress line (unless quiet), its wall time after it and in run.log."""
+    say(f"[{number}/4] {text}")
+    start = time.perf_counter()
+    with runlog.stage(text):
+        yield
+    say(f"      {time.perf_counter() - start:.0f} s")
 
 
 def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
@@ -24,17 +33,12 @@ def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     from hybridgran.sph import run_collapse
 
     out_dir = output_folder(out_dir)
-    t = _stage(1, "quick DEM shear-cell calibration (LAMMPS)")
-    summary = calibrate("quick", out_dir=out_dir / "calibration")
-    print(f"      law: {summary['law']} ({time.perf_counter() - t:.0f} s)")
-
-    t = _stage(2, f"SPH collapse, scene {scene} (quick size), with the fitted law")
-    run_collapse(resolve_scene(scene, "quick"), law=Law.load(summary["law"]), out_dir=out_dir / "sph")
-    print(f"      {out_dir / 'sph'} ({time.perf_counter() - t:.0f} s)")
-
-    t = _stage(3, f"DEM cross-check ({engine}, quick preset)")
-    run_crosscheck(engine, scene, "quick", {}, out_dir / engine)
-    print(f"      {out_dir / engine} ({time.perf_counter() - t:.0f} s)")
-
-    _stage(4, "comparison report")
-    return build_report([out_dir / "sph", out_dir / engine], out_dir / "report")
+    with _stage(1, "quick DEM shear-cell calibration (LAMMPS)"):
+        summary = calibrate("quick", out_dir=out_dir / "calibration")
+    say(f"      law: {summary['law']}")
+    with _stage(2, f"SPH collapse, scene {scene} (quick size), with the fitted law"):
+        run_collapse(resolve_scene(scene, "quick"), law=Law.load(summary["law"]), out_dir=out_dir / "sph")
+    with _stage(3, f"DEM cross-check ({engine}, quick preset)"):
+        run_crosscheck(engine, scene, "quick", {}, out_dir / engine)
+    with _stage(4, "comparison report"):
+        return build_report([out_dir / "sph", out_dir / engine], out_dir / "report")

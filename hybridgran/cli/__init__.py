@@ -1,5 +1,7 @@
 """The ``hybridgran`` command line: one module per command in this package, each with ``add_cli``
-(register its parser) and ``handler`` (run it)."""
+(register its parser) and ``handler`` (run it). The conventions the commands share are in
+:mod:`hybridgran.cli.options`; :func:`main` applies ``--quiet`` and writes ``run.log`` for the
+commands that set ``run_log=True`` (:mod:`hybridgran.io.runlog`)."""
 
 import argparse
 import sys
@@ -8,6 +10,8 @@ import warnings
 from hybridgran import __version__
 from hybridgran.cli import bench, calibrate, collapse, crosscheck, postprocess, report, run
 from hybridgran.errors import HybridgranError, HybridgranWarning, InputError
+from hybridgran.io import console, runlog
+from hybridgran.io.files import output_folder
 
 COMMANDS = (run, calibrate, postprocess, collapse, crosscheck, report, bench)
 
@@ -33,15 +37,31 @@ def one_line_warning(message, category, filename, lineno, line=None):
     return _python_format(message, category, filename, lineno, line)
 
 
+def options_of(args):
+    """The parsed options as the run log records them (without the argparse plumbing)."""
+    return {k: v for k, v in vars(args).items() if k not in ("func", "run_log", "log_engines")}
+
+
+def _run(args, argv):
+    if not getattr(args, "run_log", False) or getattr(args, "dry_run", False):
+        return args.func(args)
+    engines = (args.engine,) if getattr(args, "engine", None) else getattr(args, "log_engines", ())
+    command = " ".join(["hybridgran", *argv])
+    with runlog.run_log(output_folder(args.out), command, options_of(args), engines=engines):
+        return args.func(args)
+
+
 def main(argv=None):
     warnings.formatwarning = one_line_warning
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
-        result = args.func(args)
+        with console.quiet(getattr(args, "quiet", False)):
+            result = _run(args, argv)
     except InputError as exc:
         print(f"hybridgran {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -1,11 +1,11 @@
 """``hybridgran bench``: run time against error, throughput, memory, stability and skips."""
 
 import argparse
-import os
 from pathlib import Path
 
 from hybridgran.bench import suite
-from hybridgran.cli.options import plain
+from hybridgran.cli.options import add_jobs, add_out, add_runner_options, plain
+from hybridgran.io.console import quiet_wanted
 
 
 def add_cli(subparsers):
@@ -17,7 +17,7 @@ def add_cli(subparsers):
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--suite", default="quick", choices=sorted(suite.SUITES), help="what to run (default quick)")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    add_out(parser)
     parser.add_argument(
         "--dem-reference",
         type=Path,
@@ -36,7 +36,7 @@ def add_cli(subparsers):
     parser.add_argument(
         "--only", default="", metavar="SECTIONS", help=f"comma list of sections to run ({', '.join(suite.SECTIONS)})"
     )
-    parser.add_argument("--workers", type=int, default=2, help="stability cases run concurrently")
+    add_jobs(parser, "stability cases", default=2)
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
@@ -49,7 +49,8 @@ def add_cli(subparsers):
         help="reuse the SPH, DEM and shear-cell convergence cases already finished in --out by an "
         "earlier bench with the same settings (their recorded wall times are kept)",
     )
-    parser.set_defaults(func=handler)
+    add_runner_options(parser)
+    parser.set_defaults(func=handler, run_log=True, log_engines=("lammps",))
     return parser
 
 
@@ -68,15 +69,21 @@ def _command_line(args):
 
 def handler(args):
     only = tuple(s.strip() for s in args.only.split(",") if s.strip())
+    if args.dry_run:
+        from hybridgran.cli import estimates
+
+        inputs = {"suite": args.suite, "sections": ", ".join(only or suite.SECTIONS), "jobs": args.jobs}
+        estimates.print_dry_run("bench", inputs, estimates.bench(args.suite))
+        return 0
     data = suite.run_bench(
         args.suite,
         args.out,
         dem_reference=args.dem_reference,
         peer=args.peer,
         only=only,
-        workers=args.workers,
+        workers=args.jobs,
         scheduler=args.scheduler,
-        progress=not os.environ.get("HYBRIDGRAN_QUIET"),
+        progress=not quiet_wanted(),
         command=_command_line(args),
         resume=args.resume,
     )

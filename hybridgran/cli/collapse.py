@@ -1,8 +1,6 @@
 """``hybridgran collapse``: run a collapse scene with the SPH solver and write its outputs."""
 
-from pathlib import Path
-
-from hybridgran.cli.options import add_set
+from hybridgran.cli.options import add_out, add_runner_options, add_set
 
 
 def add_cli(subparsers):
@@ -13,7 +11,7 @@ def add_cli(subparsers):
         "collapse",
         help="SPH collapse of a settled bed whose side walls are removed",
         description="Settle a bed in its box, remove the walls the scene names, run to rest or t_end "
-        "and write summary.json, profiles.csv, a VTU time series (collapse.pvd) and figures.",
+        "and write summary.json, profiles.csv, a VTU time series (collapse.pvd), figures and run.log.",
     )
     p.add_argument(
         "--scene", default="one-sided", help=f"built-in scene ({', '.join(builtin_scenes())}) or a scene TOML file"
@@ -21,31 +19,35 @@ def add_cli(subparsers):
     p.add_argument("--law", default=None, help="law JSON from 'hybridgran calibrate' (default: embedded law)")
     p.add_argument("--materials", default=None, help="materials TOML (default: packaged glass beads)")
     add_set(p)
-    p.add_argument("--out", required=True, help="output folder")
+    add_out(p)
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=handler)
+    add_runner_options(p)
+    p.set_defaults(func=handler, run_log=True)
     return p
 
 
 def handler(args):
     """Run the collapse of ``args.scene`` into ``args.out``; print the deposit measures."""
+    from hybridgran.cli import estimates
     from hybridgran.config.scene import load_scene
-    from hybridgran.sph.run import run_collapse
+    from hybridgran.io import runlog
 
     scene = load_scene(args.scene, list(args.set))
-    summary = run_collapse(
-        scene,
-        law=args.law,
-        materials=args.materials,
-        out_dir=Path(args.out),
-        resume=args.resume,
-        progress=False if args.quiet else None,
-    )
+    if args.dry_run:
+        estimates.print_dry_run("collapse", dict(scene.values), estimates.sph(scene))
+        return 0
+    from hybridgran.sph.run import run_collapse
+
+    runlog.log_values(dict(scene.values), "scene")
+    with runlog.stage("SPH collapse"):
+        summary = run_collapse(
+            scene, law=args.law, materials=args.materials, out_dir=args.out, resume=args.resume, progress=None
+        )
+    runlog.log_values(summary)
     print(
         f"{scene.name}: {summary['n_particles']} particles, {summary['n_steps']} steps, "
         f"t = {summary['t_end_s']:.3f} s, at rest: {summary['at_rest']}; runout {summary['runout_m'] * 1e3:.1f} mm, "
         f"final height {summary['final_height_m'] * 1e3:.1f} mm, angle {summary['angle_of_repose_deg']:.1f} deg "
-        f"-> {Path(args.out) / 'summary.json'}"
+        f"-> {args.out / 'summary.json'}"
     )
     return 0

@@ -4,11 +4,12 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
 from hybridgran import engines
-from hybridgran.cli.options import add_set, plain
+from hybridgran.cli.options import add_np, add_out, add_runner_options, add_set, plain
 from hybridgran.dem import collapse
+from hybridgran.io import runlog
+from hybridgran.io.console import quiet_wanted
 
 
 def _progress_printer(engine, stream=sys.stderr):
@@ -24,17 +25,32 @@ def _progress_printer(engine, stream=sys.stderr):
 
 
 def handler(args):
-    summary = collapse.run_crosscheck(
-        args.engine,
-        args.scene,
-        args.preset,
-        args.set or None,
-        args.out,
-        materials=args.materials,
-        nprocs=args.np,
-        progress=_progress_printer(args.engine),
-    )
-    print(file=sys.stderr)
+    scene = collapse.resolve_scene(args.scene, args.preset, args.set or None)
+    if args.dry_run:
+        from hybridgran.cli import estimates
+        from hybridgran.config.materials import load_materials
+
+        variables = collapse.deck_variables(scene, load_materials(args.materials), args.engine)
+        inputs = {"engine": args.engine, "preset": args.preset, **dict(scene.values)}
+        inputs.update({f"deck variable {k}": v for k, v in variables.items()})
+        estimates.print_dry_run("crosscheck", inputs, estimates.dem(scene, args.np))
+        return 0
+    runlog.log_values(dict(scene.values), "scene")
+    quiet = quiet_wanted()
+    with runlog.stage(f"DEM collapse ({args.engine})"):
+        summary = collapse.run_crosscheck(
+            args.engine,
+            args.scene,
+            args.preset,
+            args.set or None,
+            args.out,
+            materials=args.materials,
+            nprocs=args.np,
+            progress=None if quiet else _progress_printer(args.engine),
+        )
+    runlog.log_values(summary)
+    if not quiet:
+        print(file=sys.stderr)
     keys = (
         "engine",
         "grain_diameter_m",
@@ -48,7 +64,7 @@ def handler(args):
         "at_rest",
     )
     print(json.dumps({k: summary.get(k) for k in keys}, indent=1))
-    print(Path(args.out) / "summary.json")
+    print(args.out / "summary.json")
     return 0
 
 
@@ -67,7 +83,8 @@ def add_cli(subparsers):
     p.add_argument("--preset", default="quick", choices=sorted(collapse.PRESETS))
     add_set(p, "dem.grain_diameter_m=1.5e-3")
     p.add_argument("--materials", default=None, help="materials TOML (default: glass beads)")
-    p.add_argument("--np", type=int, default=1, help="MPI ranks (LAMMPS: the wheel's mpich; LIGGGHTS: OpenMPI)")
-    p.add_argument("--out", required=True, help="output folder")
-    p.set_defaults(func=handler)
+    add_np(p)
+    add_out(p)
+    add_runner_options(p)
+    p.set_defaults(func=handler, run_log=True)
     return p

@@ -3,7 +3,7 @@
 import argparse
 from pathlib import Path
 
-from hybridgran.cli.options import plain
+from hybridgran.cli.options import add_out, add_quiet, plain
 from hybridgran.dem import postprocess
 from hybridgran.dem.cellstate import Cell
 from hybridgran.io.console import progress_wanted
@@ -36,7 +36,7 @@ def add_cli(subparsers):
         metavar=("XLO", "XHI", "YLO", "YHI", "ZLO", "ZHI"),
         help="measurement cell in m",
     )
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR")
+    add_out(parser)
     parser.add_argument(
         "--map",
         action="extend",
@@ -52,7 +52,8 @@ def add_cli(subparsers):
         metavar="M",
         help="face slab thickness for the velocity gradient (default: one mean diameter)",
     )
-    parser.set_defaults(func=handler)
+    add_quiet(parser)
+    parser.set_defaults(func=handler, run_log=True)
     return parser
 
 

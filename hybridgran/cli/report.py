@@ -3,6 +3,7 @@
 from pathlib import Path
 
 from hybridgran import reporting
+from hybridgran.cli.options import add_out, add_quiet
 
 
 def add_cli(sub):
@@ -21,8 +22,9 @@ def add_cli(sub):
         metavar="DIR",
         help="output folder of one collapse run (summary.json, profiles.csv, packing*.png)",
     )
-    p.add_argument("--out", type=Path, default=Path("report"), help="report folder (default: report)")
-    p.set_defaults(func=handler)
+    add_out(p, "report folder")
+    add_quiet(p)
+    p.set_defaults(func=handler, run_log=True)
 
 
 def handler(args):
