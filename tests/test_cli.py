@@ -15,7 +15,7 @@ def test_set_takes_several_values_after_one_flag_or_the_flag_repeated(command):
     assert together.set == repeated.set == ["sph.t_end_s=0.1", "physics.dimension=2"]
 
 
-COMMANDS = ["run", "calibrate", "postprocess", "collapse", "crosscheck", "report", "bench"]
+COMMANDS = ["run", "calibrate", "postprocess", "collapse", "crosscheck", "report", "bench", "law"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -66,7 +66,7 @@ def test_every_command_follows_the_shared_conventions():
             assert opts["--jobs"].type is int and "side by side" in opts["--jobs"].help, name
         if "--set" in opts:
             assert isinstance(opts["--set"], argparse._ExtendAction), name
-    assert SIMULATIONS | {"postprocess", "report"} == seen
+    assert SIMULATIONS | {"postprocess", "report", "law show", "law plot", "law export"} == seen
 
 
 def test_dry_run_prints_the_scene_and_its_particle_count_and_writes_nothing(tmp_path, capsys):
