@@ -1,6 +1,7 @@
 """Command-line conventions shared by the commands."""
 
 import argparse
+from pathlib import Path
 
 import pytest
 
@@ -53,7 +54,7 @@ def test_every_command_follows_the_shared_conventions():
         assert "--workers" not in opts and "--nprocs" not in opts, name
         if "--out" in opts:
             out = opts["--out"]
-            assert out.required and out.metavar == "DIR", f"{name}: --out must be a required DIR"
+            assert out.metavar == "DIR" and out.default == Path(f"hybridgran_{words[0]}"), f"{name}: --out's rule"
         if parser.get_default("run_log"):
             assert "--out" in opts, f"{name} writes run.log into --out"
         if name != "law show":  # prints only what was asked for

@@ -303,3 +303,48 @@ def test_lammps_and_liggghts_agree(lammps_run, liggghts_run):
     assert abs(a["angle_of_repose_deg"] - b["angle_of_repose_deg"]) <= ANGLE_TOLERANCE_DEG
     assert abs(a["runout_m"] - b["runout_m"]) <= RUNOUT_TOLERANCE_L0 * a["initial_width_m"]
     assert abs(a["n_particles"] - b["n_particles"]) < 0.05 * a["n_particles"]
+
+
+def _write_atoms_dump(path, step, ids, pos, vel, radius):
+    values = np.column_stack([pos, vel, radius])
+    rows = [" ".join([str(i), *map(repr, map(float, row)), "1e-6"]) for i, row in zip(ids, values)]
+    header = f"ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ATOMS\n{len(ids)}\nITEM: BOX BOUNDS ff ff ff\n"
+    header += "0 0.2\n0 0.005\n0 0.1\nITEM: ATOMS id x y z vx vy vz radius mass\n"
+    path.write_text(header + "\n".join(rows) + "\n")
+
+
+def test_dem_frames_carry_each_grains_id_radius_and_velocity(tmp_path):
+    """A dump lists grains in any order (LAMMPS does not sort them): each VTU frame keeps every grain's
+    id beside its own position, velocity and radius."""
+    import meshio
+
+    from hybridgran.config.materials import load_materials
+
+    scene = crosscheck.resolve_scene("one-sided", "quick")
+    d = crosscheck.dem_settings(scene)["grain_diameter_m"]
+    ix, iz = np.meshgrid(np.arange(20), np.arange(15), indexing="ij")
+    pos = np.column_stack([(ix.ravel() + 0.5) * d, np.full(ix.size, 2.5e-3), (iz.ravel() + 0.5) * d])
+    ids = np.arange(1, len(pos) + 1)
+    radius = 0.5 * d * (1 + 0.05 * np.sin(ids))
+    rng = np.random.default_rng(3)
+    run_dir = tmp_path / "dem"
+    run_dir.mkdir()
+    _write_atoms_dump(run_dir / "dump.settled.txt", 0, ids, pos, np.zeros_like(pos), radius)
+    for step in (0, 1000):
+        order = rng.permutation(len(ids))
+        vel = np.column_stack([ids * 1e-3, np.zeros(len(ids)), -ids * 1e-4])
+        moved = pos + step * 1e-8 * vel
+        _write_atoms_dump(
+            run_dir / f"dump.collapse.{step}.txt", step, ids[order], moved[order], vel[order], radius[order]
+        )
+    outputs = crosscheck.CollapseOutputs(tmp_path, run_dir, scene, load_materials(), "lammps", 1e-5)
+    outputs.poll(finished=True)
+    mesh = meshio.read(tmp_path / "frames" / "frame_00001.vtu")
+    got = mesh.point_data
+    assert got["id"].dtype == np.int64 and sorted(got["id"]) == ids.tolist()
+    k = got["id"] - 1  # row of each written grain in the unshuffled arrays
+    vel = np.column_stack([ids * 1e-3, np.zeros(len(ids)), -ids * 1e-4])
+    np.testing.assert_allclose(mesh.points, pos[k] + 1000 * 1e-8 * vel[k], rtol=1e-15)
+    np.testing.assert_array_equal(got["radius_m"], radius[k])
+    np.testing.assert_array_equal(got["velocity_mps"], vel[k])
+    assert mesh.field_data["TimeValue"][0] == pytest.approx(1000 * 1e-5)

@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 from hybridgran.column.geometry import CollapseGeometry
-from hybridgran.column.output import PACKING_RANGE, CollapseRecorder, half_profiles, surface_profile
+from hybridgran.column.output import (
+    PACKING_RANGE,
+    STRAIN_NAMES,
+    STRESS_NAMES,
+    VTU_FIELDS,
+    CollapseRecorder,
+    half_profiles,
+    surface_profile,
+)
 from hybridgran.errors import InputError
 from hybridgran.io.files import read_csv
 from hybridgran.io.runfolder import SUMMARY_SCHEMA
@@ -86,25 +94,57 @@ def test_vtu_series_figures_and_no_nan(tmp_path):
     g = CollapseGeometry.for_box(["right"], 0.03, 0.03, s)
     rec = CollapseRecorder(tmp_path, g, engine="test")
     rng = np.random.default_rng(1)
+    ids = rng.permutation(n) + 7
+    stress, strain = rng.normal(size=(n, 6)), rng.normal(size=(n, 6))
     for t in (0.0, 0.01, 0.05):
         rec.add_frame(
             t,
             np.column_stack([pts[:, 0], np.zeros(n), pts[:, 1]]),
             0.5 * s,
+            ids=ids,
             velocity=rng.normal(size=(n, 3)),
             packing=rng.uniform(*PACKING_RANGE, n),
-            stress=rng.normal(size=(n, 6)),
-            strain=rng.normal(size=(n, 6)),
+            stress=stress,
+            strain=strain,
+            point_data={"asleep": np.arange(n) % 3 == 0},
         )
     with pytest.raises(ValueError, match="stress"):
         rec.add_frame(0.1, pts, 0.5 * s, stress=np.full((n, 6), np.nan))
     rec.finish({"scene": "x"})
     pvd = (tmp_path / "collapse.pvd").read_text()
-    assert pvd.count("<DataSet") == 3
+    assert pvd.count("<DataSet") == 3 and "compressive positive" in pvd
     mesh = meshio.read(tmp_path / "frames" / "frame_00002.vtu")
-    assert mesh.point_data["stress"].shape == (n, 6)
+    data = mesh.point_data
+    assert data["id"].dtype == np.int64 and np.array_equal(data["id"], ids)
+    assert data["asleep"].dtype == np.uint8 and np.array_equal(data["asleep"], np.arange(n) % 3 == 0)
+    # each named component is its column of the (xx, yy, zz, xy, yz, zx) 6-vector
+    for k, (sname, ename) in enumerate(zip(STRESS_NAMES, STRAIN_NAMES)):
+        assert np.array_equal(data[sname], stress[:, k]) and np.array_equal(data[ename], strain[:, k])
+    assert STRESS_NAMES[3] == "stress_xy_Pa" and STRAIN_NAMES[5] == "gamma_zx"
+    assert data["velocity_mps"].shape == (n, 3)
+    assert mesh.field_data["TimeValue"][0] == 0.05 and mesh.field_data["compressive_stress_positive"][0] == 1
+    assert set(data) <= set(VTU_FIELDS)
     assert (tmp_path / "packing_maps.png").is_file() and (tmp_path / "profiles.png").is_file()
     assert sorted(rec.maps) == [0.01, 0.05]
+
+
+@pytest.mark.parametrize("compression", ["zlib", "lzma"])
+def test_compressed_frames_hold_the_same_arrays_in_fewer_bytes(tmp_path, compression):
+    import meshio
+
+    s = 2e-3
+    pts = heap(30.0, 0.05, s)
+    g = CollapseGeometry.for_box(["right"], 0.03, 0.03, s)
+    frames = {}
+    for name in ("none", compression):
+        rec = CollapseRecorder(tmp_path / name, g, engine="test", figures=False, vtu_compression=name)
+        rec.add_frame(0.0, pts, 0.5 * s, packing=np.full(len(pts), 0.6), strain=np.zeros((len(pts), 6)))
+        frames[name] = tmp_path / name / "frames" / "frame_00000.vtu"
+    raw, packed = (meshio.read(frames[k]) for k in ("none", compression))
+    assert np.array_equal(raw.points, packed.points)
+    for key in raw.point_data:
+        assert np.array_equal(raw.point_data[key], packed.point_data[key]), key
+    assert frames[compression].stat().st_size < 0.5 * frames["none"].stat().st_size  # zeros and constants
 
 
 def cli(argv):

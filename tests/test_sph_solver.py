@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from hybridgran.column.output import STRAIN_NAMES, STRESS_NAMES
 from hybridgran.config.scene import load_scene
 from hybridgran.errors import InstabilityError
 from hybridgran.io.files import read_csv
@@ -153,10 +154,21 @@ def test_collapse_outputs(one_sided):
     assert len(frames) >= 3 and (out / "collapse.pvd").is_file()
     mesh = meshio.read(frames[-1])
     assert mesh.points.shape == (300, 3)
-    for name, width in (("velocity", 3), ("stress", 6), ("strain", 6)):
-        assert mesh.point_data[name].shape == (300, width)
-    assert np.all(np.isfinite(mesh.point_data["stress"]))
+    assert mesh.point_data["velocity_mps"].shape == (300, 3)
+    for name in (*STRESS_NAMES, *STRAIN_NAMES):
+        assert mesh.point_data[name].shape == (300,) and np.all(np.isfinite(mesh.point_data[name]))
+    # compressive positive: the settled bed's vertical stress is positive in the bulk
+    assert np.median(mesh.point_data["stress_zz_Pa"]) > 0
     assert 0.45 < np.median(mesh.point_data["packing_fraction"]) < 0.65
+    # ids follow the particles: between frames no particle moves farther than the free-fall speed
+    # from the column's height allows (energy conservation bounds every speed by sqrt(2 g H0))
+    meshes = [meshio.read(f) for f in frames]
+    u_max = np.sqrt(2 * 9.81 * s["initial_height_m"])
+    for a, b in zip(meshes, meshes[1:]):
+        assert np.array_equal(np.sort(a.point_data["id"]), np.arange(300))
+        pa, pb = (m.points[np.argsort(m.point_data["id"])] for m in (a, b))
+        dt = b.field_data["TimeValue"][0] - a.field_data["TimeValue"][0]
+        assert np.max(np.linalg.norm(pb - pa, axis=1)) <= u_max * dt + 1e-9
     assert (out / "packing_maps.png").stat().st_size > 1000 and (out / "profiles.png").is_file()
     energy = read_csv(out / "energy.csv")
     assert len(energy["time_s"]) == s["n_frames"] and energy["released_potential_energy_J"][0] == 0.0

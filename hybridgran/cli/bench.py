@@ -17,7 +17,7 @@ def add_cli(subparsers):
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--suite", default="quick", choices=sorted(suite.SUITES), help="what to run (default quick)")
-    add_out(parser)
+    add_out(parser, "bench")
     parser.add_argument(
         "--dem-reference",
         type=Path,

@@ -28,7 +28,7 @@ def add_cli(sub):
     add_np(p)
     p.add_argument("--velocity", type=float, help="override Vs, m/s")
     p.add_argument("--natoms", type=int, help="override the number of grains placed")
-    add_out(p)
+    add_out(p, "calibrate")
     add_runner_options(p)
     p.set_defaults(func=handler, run_log=True, log_engines=("lammps",))
 

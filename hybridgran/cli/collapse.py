@@ -19,7 +19,7 @@ def add_cli(subparsers):
     p.add_argument("--law", default=None, help="law JSON from 'hybridgran calibrate' (default: embedded law)")
     p.add_argument("--materials", default=None, help="materials TOML (default: packaged glass beads)")
     add_set(p)
-    add_out(p)
+    add_out(p, "collapse")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     add_runner_options(p)
     p.set_defaults(func=handler, run_log=True)

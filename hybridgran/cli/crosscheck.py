@@ -84,7 +84,7 @@ def add_cli(subparsers):
     add_set(p, "dem.grain_diameter_m=1.5e-3")
     p.add_argument("--materials", default=None, help="materials TOML (default: glass beads)")
     add_np(p)
-    add_out(p)
+    add_out(p, "crosscheck")
     add_runner_options(p)
     p.set_defaults(func=handler, run_log=True)
     return p

@@ -1,6 +1,7 @@
 """Options and help text shared by the commands, so each is spelt one way and means one thing:
 
-* ``--out DIR``: required by every command that writes files;
+* ``--out DIR``: where every command that writes files writes them, by default ``hybridgran_COMMAND``
+  in the current folder;
 * ``--np N``: MPI ranks of each DEM engine run (LAMMPS, LIGGGHTS); the SPH solver has none;
 * ``--jobs N``: cases run side by side, as separate processes;
 * ``--quiet``: no progress bars or progress lines (results, warnings and errors still print);
@@ -29,8 +30,19 @@ def add_set(parser, example="sph.spacing_m=0.002"):
     )
 
 
-def add_out(parser, what="output folder"):
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help=f"{what} (made if missing)")
+def default_out(command):
+    """The one default of ``--out``: ``hybridgran_COMMAND`` in the current folder."""
+    return Path(f"hybridgran_{command}")
+
+
+def add_out(parser, command, what="output folder"):
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=default_out(command),
+        metavar="DIR",
+        help=f"{what}, made if missing (default {default_out(command)})",
+    )
 
 
 def add_np(parser):

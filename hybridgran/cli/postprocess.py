@@ -36,7 +36,7 @@ def add_cli(subparsers):
         metavar=("XLO", "XHI", "YLO", "YHI", "ZLO", "ZHI"),
         help="measurement cell in m",
     )
-    add_out(parser)
+    add_out(parser, "postprocess")
     parser.add_argument(
         "--map",
         action="extend",

@@ -22,7 +22,7 @@ def add_cli(sub):
         metavar="DIR",
         help="output folder of one collapse run (summary.json, profiles.csv, packing*.png)",
     )
-    add_out(p, "report folder")
+    add_out(p, "report", "report folder")
     add_quiet(p)
     p.set_defaults(func=handler, run_log=True)
 

@@ -12,7 +12,7 @@ def add_cli(sub):
         "fitted, the quick DEM cross-check of the same bed and the report, each in a folder under --out "
         "(measured: about 2.5 min on 2 cores; docs/measurements.md).",
     )
-    add_out(p)
+    add_out(p, "run")
     p.add_argument("--scene", default="one-sided", help="one-sided, two-sided or a scene TOML")
     p.add_argument("--engine", default="lammps", choices=engines.ENGINES, help="DEM cross-check engine")
     add_runner_options(p)

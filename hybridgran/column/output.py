@@ -5,9 +5,16 @@ the same files by the same definitions (:mod:`hybridgran.column.deposit`):
 * ``profiles.csv``  time_s, x_m, height_m: the free-surface profile h(x) at each output time, x
   from the wall that stays (one-sided) or from the centre line (two-sided: both halves folded onto
   |x| and combined by the larger height per bin);
-* ``collapse.pvd`` + ``frames/frame_NNNNN.vtu``: a ParaView time series of the particles (meshio
-  VTU, vertex cells) with the fields given (velocity, packing fraction, stress, strain, ...);
-  tensors as 6 components in VTK's order xx, yy, zz, xy, yz, zx;
+* ``collapse.pvd`` + ``frames/frame_NNNNN.vtu``: a ParaView time series of the particles (VTU,
+  vertex cells, :mod:`hybridgran.io.vtu`; ``meshio.read`` reads them too). Point arrays carry their unit in their name
+  (:data:`VTU_FIELDS`): ``id`` (int64, the same particle in every frame), ``velocity_mps``,
+  ``packing_fraction``, the stress components ``stress_xx_Pa`` .. ``stress_zx_Pa``, the strain
+  components ``strain_xx`` .. ``strain_zz`` and engineering shear strains ``gamma_xy`` .. ``gamma_zx``,
+  ``radius_m`` (DEM), ``asleep`` (uint8 0/1). Stresses and strains are **compressive positive**
+  (soil mechanics), the opposite of LAMMPS and ParaView's tension-positive convention. Field data:
+  ``TimeValue`` (s, which ParaView reads as the frame's time) and ``compressive_stress_positive`` = 1.
+  The .pvd and .vtu files state the units and the convention in a comment. Frames are raw binary by default
+  (``output.vtu_compression`` = zlib or lzma compresses them; its cost is in docs/measurements.md);
 * ``packing_maps.png`` (paper Fig. 3: packing fraction at 0.01 s, 0.05 s and later, on the fixed
   colour scale :data:`PACKING_RANGE`) and ``profiles.png`` (Fig. 4: h(x) over time);
 * ``energy.csv``  time_s, kinetic_energy_J, released_potential_energy_J: the energies behind the
@@ -26,10 +33,26 @@ import numpy as np
 from hybridgran.column.deposit import free_surface_profile, measure_deposit
 from hybridgran.io.figures import pyplot, render, save_png, stacked_panels
 from hybridgran.io.files import atomic_path, write_csv, write_json
+from hybridgran.io.vtu import write_vtu
 
 PACKING_RANGE = (0.45, 0.65)  # colour scale of every packing-fraction map (SPH and DEM)
 PACKING_COLORMAP = "viridis"
 MAP_TIMES_S = (0.01, 0.05, 0.1, 0.2, 0.4)  # Fig. 3's 0.01 s and 0.05 s, then later; plus the last frame
+TENSOR_ORDER = ("xx", "yy", "zz", "xy", "yz", "zx")  # of the 6-vectors (hybridgran/constitutive/lawfile.py)
+STRESS_NAMES = tuple(f"stress_{c}_Pa" for c in TENSOR_ORDER)
+STRAIN_NAMES = ("strain_xx", "strain_yy", "strain_zz", "gamma_xy", "gamma_yz", "gamma_zx")
+VTU_FIELDS = {
+    "id": "particle id, the same particle in every frame",
+    "velocity_mps": "velocity (m/s)",
+    "packing_fraction": "solid volume fraction (-)",
+    **{name: "stress component (Pa), compressive positive" for name in STRESS_NAMES},
+    **{name: "normal strain (-), compressive positive" for name in STRAIN_NAMES[:3]},
+    **{name: "engineering shear strain (-), compressive positive convention" for name in STRAIN_NAMES[3:]},
+    "accumulated_shear_strain": "accumulated scalar shear strain (-)",
+    "radius_m": "grain radius (m)",
+    "asleep": "1 where the particle is asleep (not stepped), else 0",
+}
+VTU_COMPRESSION = ("none", "zlib", "lzma")
 
 
 def _xz(positions):
@@ -65,11 +88,14 @@ def half_profiles(geometry, positions, top_offset, x_max):
 class CollapseRecorder:
     """Collects output frames of one run and writes the files of the module docstring."""
 
-    def __init__(self, out_dir, geometry, *, engine, vtu=True, figures=True, map_times_s=MAP_TIMES_S):
+    def __init__(
+        self, out_dir, geometry, *, engine, vtu=True, figures=True, map_times_s=MAP_TIMES_S, vtu_compression="none"
+    ):
         self.out_dir = Path(out_dir)
         self.geometry = geometry
         self.engine = engine
         self.vtu = vtu
+        self.vtu_compression = None if vtu_compression == "none" else vtu_compression
         self.figures = figures
         self.map_times_s = tuple(map_times_s)
         self.rows = {"time_s": [], "x_m": [], "height_m": []}
@@ -81,9 +107,21 @@ class CollapseRecorder:
 
     # --- frames -----------------------------------------------------------------------------
     def add_frame(
-        self, time_s, positions, top_offset, *, velocity=None, packing=None, stress=None, strain=None, point_data=None
+        self,
+        time_s,
+        positions,
+        top_offset,
+        *,
+        ids=None,
+        velocity=None,
+        packing=None,
+        stress=None,
+        strain=None,
+        point_data=None,
     ):
-        """Record one output time. Arrays are per particle; ``point_data`` adds named extra fields."""
+        """Record one output time. Arrays are per particle (``ids``: integer particle ids, default 0..N-1;
+        ``stress``, ``strain``: (N, 6) in :data:`TENSOR_ORDER`); ``point_data`` adds named extra fields
+        (of :data:`VTU_FIELDS`), kept in their dtype (integer and 0/1 flags stay integers)."""
         time_s = float(time_s)
         x, z = _xz(positions)
         top_offset = np.broadcast_to(np.asarray(top_offset, float), x.shape)
@@ -91,16 +129,17 @@ class CollapseRecorder:
         self.rows["time_s"].extend([time_s] * len(xc))
         self.rows["x_m"].extend(xc.tolist())
         self.rows["height_m"].extend(h.tolist())
-        fields = {}
+        fields = {"id": np.arange(len(x), dtype=np.int64) if ids is None else np.asarray(ids, np.int64)}
         if velocity is not None:
-            fields["velocity"] = _as3(velocity)
+            fields["velocity_mps"] = _as3(velocity)
         if packing is not None:
             fields["packing_fraction"] = np.asarray(packing, float)
-        if stress is not None:
-            fields["stress"] = np.asarray(stress, float)
-        if strain is not None:
-            fields["strain"] = np.asarray(strain, float)
-        fields.update({k: np.asarray(v, float) for k, v in (point_data or {}).items()})
+        for names, tensor in ((STRESS_NAMES, stress), (STRAIN_NAMES, strain)):
+            if tensor is not None:
+                fields.update(zip(names, np.asarray(tensor, float).T))
+        for name, values in (point_data or {}).items():
+            values = np.asarray(values)
+            fields[name] = values.astype(np.uint8) if values.dtype == bool else values
         for name, arr in fields.items():
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"frame at t = {time_s} s: field {name!r} is not finite")
@@ -121,26 +160,31 @@ class CollapseRecorder:
             self.energy[key].append(float(value))
 
     def _write_vtu(self, time_s, positions, fields):
-        import meshio
-
         points = np.asarray(positions, float)
         if points.shape[1] == 2:
             points = np.column_stack([points[:, 0], np.zeros(len(points)), points[:, 1]])
         name = f"frames/frame_{self.n_frames:05d}.vtu"
-        mesh = meshio.Mesh(points, [("vertex", np.arange(len(points)).reshape(-1, 1))], point_data=fields)
+        field_data = {"TimeValue": np.array([time_s]), "compressive_stress_positive": np.array([1], np.uint8)}
         with atomic_path(self.out_dir / name) as tmp:
-            # raw binary: zlib costs about eight times the write for files a quarter smaller
-            # (measured in docs/history.md)
-            meshio.write(tmp, mesh, file_format="vtu", compression=None)
+            write_vtu(tmp, points, fields, field_data, comment=self._legend(), compression=self.vtu_compression)
         self.pvd.append((time_s, name))
         self._write_pvd()
 
     def _write_pvd(self):
-        lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1">', "  <Collection>"]
+        lines = ['<?xml version="1.0"?>', f"<!-- {self._legend()} -->", '<VTKFile type="Collection" version="0.1">']
+        lines.append("  <Collection>")
         lines += [f'    <DataSet timestep="{t!r}" part="0" file="{f}"/>' for t, f in self.pvd]
         lines += ["  </Collection>", "</VTKFile>", ""]
         with atomic_path(self.out_dir / "collapse.pvd") as tmp:
             tmp.write_text("\n".join(lines))
+
+    @staticmethod
+    def _legend():
+        return (
+            "hybridgran particle frames. Units in the array names (_Pa, _mps, _m; others dimensionless). "
+            "Stresses and strains are compressive positive (soil mechanics), the opposite of LAMMPS and "
+            "ParaView; gamma_* are engineering shear strains. id: the same particle in every frame."
+        )
 
     # --- results ----------------------------------------------------------------------------
     def deposit(self):

@@ -102,6 +102,9 @@ SCHEMA = {
     "domain.length_m": Field(float, lo=0.0, lo_open=True, hi=1000.0, help="floor length"),
     "walls.remove": Field(list, ["right"], choices=("left", "right")),
     "output.vtu": Field(bool, True),
+    "output.vtu_compression": Field(
+        str, "none", choices=("none", "zlib", "lzma"), help="VTU frames raw (fastest to write) or compressed"
+    ),
     "output.figures": Field(bool, True),
     "output.fields": Field(list, list(OUTPUT_FIELDS), choices=OUTPUT_FIELDS),
     **SPH_FIELDS,

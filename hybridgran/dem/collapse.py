@@ -326,7 +326,12 @@ class CollapseOutputs:
         self.geometry = CollapseGeometry.for_box(self.scene.removed_walls, self.scene.width_m, h0, self.d)
         output = self.scene.output
         self.recorder = CollapseRecorder(
-            self.out_dir, self.geometry, engine=self.engine, vtu=output["vtu"], figures=output["figures"]
+            self.out_dir,
+            self.geometry,
+            engine=self.engine,
+            vtu=output["vtu"],
+            figures=output["figures"],
+            vtu_compression=output["vtu_compression"],
         )
         self.cell, self.kernel = GRID_CELL_DIAMETERS * self.d, GRID_KERNEL_DIAMETERS * self.d
         self.z_max = float(np.max(self.settled["z"] + self.settled["radius"])) + 4.0 * self.kernel
@@ -345,7 +350,13 @@ class CollapseOutputs:
         positions = np.column_stack([cols["x"], cols["y"], cols["z"]])
         velocity = np.column_stack([cols["vx"], cols["vy"], cols["vz"]])
         self.recorder.add_frame(
-            t, positions, cols["radius"], velocity=velocity, packing=packing, point_data={"radius": cols["radius"]}
+            t,
+            positions,
+            cols["radius"],
+            ids=cols["id"],
+            velocity=velocity,
+            packing=packing,
+            point_data={"radius_m": cols["radius"]},
         )
         self.grids[t] = phi
         self.last = (t, cols)

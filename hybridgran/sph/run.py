@@ -83,6 +83,7 @@ class Run:
             engine="sph",
             vtu=bool(out["vtu"]) and self.out_dir is not None,
             figures=bool(out["figures"]) and self.out_dir is not None,
+            vtu_compression=out["vtu_compression"],
         )
         self.fields = set(out["fields"])
         self.p = None
@@ -218,6 +219,7 @@ class Run:
         order = np.argsort(p.ids)
         out = {
             "positions": p.pos[:nf][order],
+            "ids": p.ids[order],
             "velocity": None,
             "packing": None,
             "stress": None,
@@ -235,7 +237,7 @@ class Run:
         if "shear_strain" in self.fields:
             out["point_data"]["accumulated_shear_strain"] = p.e_acc[order]
         if self.stepper.sleep is not None:
-            out["point_data"]["asleep"] = asleep_mask(p.quiet[order], self.stepper.sleep[1]).astype(np.float64)
+            out["point_data"]["asleep"] = asleep_mask(p.quiet[order], self.stepper.sleep[1]).astype(np.uint8)
         return out
 
     def final_particles(self):
@@ -258,6 +260,7 @@ class Run:
             self.t,
             a["positions"],
             0.5 * self.setup.spacing,
+            ids=a["ids"],
             velocity=a["velocity"],
             packing=a["packing"],
             stress=a["stress"],
