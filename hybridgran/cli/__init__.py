@@ -45,7 +45,7 @@ def options_of(args):
 def _run(args, argv):
     if not getattr(args, "run_log", False) or getattr(args, "dry_run", False):
         return args.func(args)
-    engines = (args.engine,) if getattr(args, "engine", None) else getattr(args, "log_engines", ())
+    engines = dict.fromkeys([*getattr(args, "log_engines", ()), *filter(None, [getattr(args, "engine", None)])])
     command = " ".join(["hybridgran", *argv])
     with runlog.run_log(output_folder(args.out), command, options_of(args), engines=engines):
         return args.func(args)

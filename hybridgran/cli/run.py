@@ -16,7 +16,7 @@ def add_cli(sub):
     p.add_argument("--scene", default="one-sided", help="one-sided, two-sided or a scene TOML")
     p.add_argument("--engine", default="lammps", choices=engines.ENGINES, help="DEM cross-check engine")
     add_runner_options(p)
-    p.set_defaults(func=handler, run_log=True)
+    p.set_defaults(func=handler, run_log=True, log_engines=("lammps",))  # the calibration runs LAMMPS
 
 
 def handler(args):
