@@ -41,4 +41,5 @@ def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     with _stage(3, f"DEM cross-check ({engine}, quick preset)"):
         run_crosscheck(engine, scene, "quick", {}, out_dir / engine)
     with _stage(4, "comparison report"):
-        return build_report([out_dir / "sph", out_dir / engine], out_dir / "report")
+        runs = [out_dir / "sph", out_dir / engine]
+        return build_report(runs, out_dir / "report", calibration=out_dir / "calibration")

@@ -241,7 +241,7 @@ def test_report_has_every_section_and_embedded_images(built):
     for section in SECTIONS:
         assert f'<section id="{section}"' in text, section
     assert 'id="warnings"' not in text  # consistent one-sided runs at rest: nothing to warn about
-    for label in ("sph: sph_run", "lammps: lammps_run", "liggghts: liggghts_run"):
+    for label in ("SPH, one-sided, spacing 1.23 mm, law default_law", "LAMMPS, one-sided, grains 2 mm"):
         assert label in text
     assert "25°" in text and "Lube, Huppert, Sparks &amp; Freundt (2005)" in text
     assert "sqrt(mean over G of (h_a(x) − h_b(x))²) / H0" in text
@@ -396,7 +396,7 @@ def test_cli_passes_dirs_and_prints_the_report_path(runs, tmp_path, capsys, monk
     assert cli.report in cli.COMMANDS
     calls = []
 
-    def fake_build(run_dirs, out_dir):  # the report itself is tested above; this checks the wiring
+    def fake_build(run_dirs, out_dir, calibration=None):  # the report itself is tested above; this checks the wiring
         calls.append((run_dirs, out_dir))
         return out_dir / "report.html"
 
@@ -407,3 +407,47 @@ def test_cli_passes_dirs_and_prints_the_report_path(runs, tmp_path, capsys, monk
     assert args.func(args) == 0
     assert calls == [(list(runs[:2]), tmp_path / "r")]
     assert capsys.readouterr().out.strip() == str(tmp_path / "r" / "report.html")
+
+
+# ---------------------------------------------------------------- where engines disagree; calibration
+
+
+def test_engine_disagreement_is_measured_against_the_run_to_run_spread(tmp_path):
+    from hybridgran.reporting.compare import RUN_TO_RUN_SPREAD
+
+    times = np.arange(0, 11) * 0.02
+    sph = make_run(tmp_path, "sph", "sph", times, 0.16, 0.05, 2e-3, extra={"angle_of_repose_deg": 24.6})
+    dem = {"grain_diameter_m": 2e-3}
+    lammps = make_run(tmp_path, "a", "lammps", times, 0.16, 0.05, 2e-3, extra={**dem, "angle_of_repose_deg": 32.7})
+    liggghts = make_run(tmp_path, "b", "liggghts", times, 0.16, 0.05, 2e-3, extra={**dem, "angle_of_repose_deg": 25.5})
+    path = build_report([sph, lammps, liggghts], tmp_path / "out")
+    data = json.loads((tmp_path / "out" / "report.json").read_text())
+    angles = [d for d in data["engine_disagreements"] if d["quantity"] == "angle_of_repose_deg"]
+    assert len(angles) == 3  # every pair of different engines
+    sph_dem = 0.5 * sum(RUN_TO_RUN_SPREAD[e]["angle_of_repose_deg"][1] for e in ("sph", "dem"))
+    sph_lammps, sph_liggghts, lammps_liggghts = angles
+    assert sph_lammps["difference"] == pytest.approx(24.6 - 32.7) and sph_lammps["spread"] == pytest.approx(sph_dem)
+    assert sph_lammps["beyond_spread"] and not sph_liggghts["beyond_spread"]  # 8.1 and 0.9 deg against 1.8 deg
+    assert lammps_liggghts["beyond_spread"] and lammps_liggghts["spread"] == pytest.approx(1.0)
+    text = path.read_text()
+    assert "8.1° apart, beyond the run-to-run spread (1.8°)" in text
+    assert "0.9° apart, within the run-to-run spread (1.8°)" in text
+    # equal runouts: within the spread
+    assert not any(d["beyond_spread"] for d in data["engine_disagreements"] if d["quantity"] == "runout_norm")
+
+
+def test_the_report_carries_the_calibration(runs, tmp_path):
+    from hybridgran.constitutive.lawfile import Law, default_law_path
+
+    calibration = tmp_path / "calibration"
+    calibration.mkdir()
+    (calibration / "law.json").write_text(default_law_path().read_text())
+    tiny_png(calibration / "fig2_stress_history.png")
+    path = build_report(runs, tmp_path / "out", calibration=calibration)
+    text = path.read_text()
+    assert '<section id="calibration"' in text and "fig2_stress_history.png" in text
+    assert "law_A_surfaces.png" in text and "law_mu_i.png" not in text  # the default law has no mu(I)
+    rms = Law.load().data["fit_residuals"]["unloading"]["shear"]["rms_Pa"]
+    assert f"<td>{rms:.3g}</td>" in text
+    assert len(_images(text)) == 2 + 4 + 2  # the run figures and maps, the A-surfaces and the stress history
+    assert (tmp_path / "out" / "law_A_surfaces.png").is_file()

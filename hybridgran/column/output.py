@@ -35,7 +35,9 @@ from hybridgran.io.figures import pyplot, render, save_png, stacked_panels
 from hybridgran.io.files import atomic_path, write_csv, write_json
 from hybridgran.io.vtu import write_vtu
 
-PACKING_RANGE = (0.45, 0.65)  # colour scale of every packing-fraction map (SPH and DEM)
+# colour scale of every packing-fraction map (SPH and DEM): from the SPH's density floor (PHI_MIN in
+# hybridgran/sph/kernels/constitutive.py, the loosest a particle gets) to above random close packing (0.64)
+PACKING_RANGE = (0.2, 0.65)
 PACKING_COLORMAP = "viridis"
 MAP_TIMES_S = (0.01, 0.05, 0.1, 0.2, 0.4)  # Fig. 3's 0.01 s and 0.05 s, then later; plus the last frame
 TENSOR_ORDER = ("xx", "yy", "zz", "xy", "yz", "zx")  # of the 6-vectors (hybridgran/constitutive/lawfile.py)
@@ -253,13 +255,20 @@ class CollapseRecorder:
         fig, axes, cax = stacked_panels(len(frames), aspect)
         for ax, (t, x, z, pk) in zip(axes, frames):
             sc = ax.scatter(
-                x, z, c=pk, s=4, cmap=PACKING_COLORMAP, vmin=PACKING_RANGE[0], vmax=PACKING_RANGE[1], linewidths=0
+                x * 1e3,
+                z * 1e3,
+                c=pk,
+                s=4,
+                cmap=PACKING_COLORMAP,
+                vmin=PACKING_RANGE[0],
+                vmax=PACKING_RANGE[1],
+                linewidths=0,
             )
             ax.set_aspect("equal")
-            ax.set_ylabel("z (m)")
+            ax.set_ylabel("z (mm)")
             ax.set_title(f"t = {t:.3f} s", fontsize=9)
-        axes[-1].set_xlabel("x (m)")
-        fig.colorbar(sc, cax=cax, label="packing fraction")
+        axes[-1].set_xlabel("x (mm)")
+        fig.colorbar(sc, cax=cax, label="packing fraction", extend="both")
         return save_png(fig, self.out_dir / "packing_maps.png", dpi=120)
 
     def _plot_profiles(self):

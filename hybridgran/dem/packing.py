@@ -73,7 +73,7 @@ def plot_grids(out_dir, grids, pick, xc, zc, summary):
         im = ax.imshow(
             grids[t].T,
             origin="lower",
-            extent=(xc[0], xc[-1], zc[0], zc[-1]),
+            extent=(xc[0] * 1e3, xc[-1] * 1e3, zc[0] * 1e3, zc[-1] * 1e3),
             cmap=PACKING_COLORMAP,
             vmin=PACKING_RANGE[0],
             vmax=PACKING_RANGE[1],
@@ -84,8 +84,8 @@ def plot_grids(out_dir, grids, pick, xc, zc, summary):
             f"{summary['grain_diameter_m'] * 1e3:.2g} mm)",
             fontsize=8,
         )
-        ax.set_ylabel("z (m)")
-        ax.set_ylim(0, zc[-1])
-    axes[-1].set_xlabel("x (m)")
-    fig.colorbar(im, cax=cax, label="packing fraction (coarse-grained)")
+        ax.set_ylabel("z (mm)")
+        ax.set_ylim(0, zc[-1] * 1e3)
+    axes[-1].set_xlabel("x (mm)")
+    fig.colorbar(im, cax=cax, label="packing fraction (coarse-grained)", extend="both")
     return save_png(fig, Path(out_dir) / "packing_grid.png", dpi=120)

@@ -67,8 +67,9 @@ def stacked_panels(n, data_aspect=None, width_in=7.0):
     panel_height_in = 1.6 if not data_aspect else min(3.0, max(0.9, axes_width_in / data_aspect + 0.45))
     height = 0.6 + panel_height_in * n
     fig, axes = plt.subplots(n, 1, figsize=(width_in, height), squeeze=False, sharex=True)
-    fig.subplots_adjust(left=0.1, right=0.86, bottom=0.45 / height, top=1 - 0.3 / height, hspace=0.5)
-    cax = fig.add_axes((0.89, 0.5 - 0.3 * min(1.0, 2.0 / n), 0.02, 0.6 * min(1.0, 2.0 / n)))
+    fig.subplots_adjust(left=0.1, right=0.84, bottom=0.45 / height, top=1 - 0.3 / height, hspace=0.5)
+    # the bar and its label (ticks and a two-word label: ~0.1 of the width) inside the figure
+    cax = fig.add_axes((0.865, 0.5 - 0.3 * min(1.0, 2.0 / n), 0.02, 0.6 * min(1.0, 2.0 / n)))
     return fig, axes[:, 0], cax
 
 

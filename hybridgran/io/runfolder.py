@@ -94,8 +94,36 @@ def load_run(run_dir):
             key=lambda p: _natural_key(p.name),
         )
     )
-    label = f"{summary['engine']}: {run_dir.resolve().name}"
-    return CollapseRun(run_dir, label, summary, profiles, maps, two_sided, assumed, L0)
+    return CollapseRun(run_dir, run_label(summary, run_dir), summary, profiles, maps, two_sided, assumed, L0)
+
+
+ENGINE_NAMES = {"sph": "SPH", "lammps": "LAMMPS", "liggghts": "LIGGGHTS"}
+
+
+def run_label(summary, run_dir):
+    """What tells runs apart in a report: engine, scene, SPH spacing or DEM grain size, the SPH's law
+    (its calibration preset, or its file name), e.g. 'SPH, one-sided, spacing 1.23 mm, law paper preset'."""
+    engine = summary["engine"]
+    parts = [ENGINE_NAMES.get(engine, engine), str(summary.get("scene") or Path(run_dir).resolve().name)]
+    resolution = summary.get("resolution") if isinstance(summary.get("resolution"), dict) else {}
+    spacing = resolution.get("spacing_m", summary.get("spacing_m"))
+    if engine == "sph" and spacing:
+        parts.append(f"spacing {float(spacing) * 1e3:.3g} mm")
+    if engine != "sph" and summary.get("grain_diameter_m"):
+        parts.append(f"grains {float(summary['grain_diameter_m']) * 1e3:.3g} mm")
+    if engine == "sph" and summary.get("law"):
+        parts.append(f"law {_law_name(summary['law'])}")
+    return ", ".join(parts)
+
+
+def _law_name(law):
+    if isinstance(law, dict):
+        preset = (law.get("provenance") or {}).get("preset")
+        name = preset.get("name") if isinstance(preset, dict) else preset
+        if name:
+            return f"{name} preset"
+        law = law.get("path") or "?"
+    return Path(str(law)).stem
 
 
 def _read_summary(path):

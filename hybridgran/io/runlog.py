@@ -42,6 +42,12 @@ def _stderr_warning(record):
     return record.name == "py.warnings"
 
 
+def _one_line(record):
+    """A captured warning without the newline :func:`warnings.formatwarning` ends it with."""
+    record.msg, record.args = str(record.getMessage()).rstrip("\n"), ()
+    return True
+
+
 @contextlib.contextmanager
 def run_log(out_dir, command, config, engines=()):
     """Log to ``out_dir/run.log`` for the block: a header with ``command`` (the command line),
@@ -58,6 +64,7 @@ def run_log(out_dir, command, config, engines=()):
     saved_level = log.level
     log.setLevel(logging.INFO)
     log.addHandler(file_handler)
+    py_warnings.addFilter(_one_line)
     py_warnings.addHandler(file_handler)
     py_warnings.addHandler(stderr_handler)
     py_warnings.propagate = False
@@ -79,6 +86,7 @@ def run_log(out_dir, command, config, engines=()):
         for logger in (log, py_warnings):
             logger.removeHandler(file_handler)
         py_warnings.removeHandler(stderr_handler)
+        py_warnings.removeFilter(_one_line)
         py_warnings.propagate = True
         log.setLevel(saved_level)
         file_handler.close()

@@ -181,3 +181,56 @@ def report_warnings(runs):
             "compare the normalised numbers."
         )
     return warnings
+
+
+# ---------------------------------------------------------------- where the engines disagree
+
+# Run-to-run spread of one engine: the range of its deposit measures over starts that differ only by
+# round-off or the seed. SPH: the quick bench's finest run repeated from starts perturbed by 1e-3
+# spacings (docs/measurements.md, "Benchmark, quick suite": runout 9.7 %, angle 2.6 deg); DEM: LAMMPS
+# seeds 11 and 12 on the quick bed (tests/test_crosscheck.py: ~3 mm = 0.08 L0 runout, ~1 deg).
+RUN_TO_RUN_SPREAD = {
+    "sph": {"runout_norm": ("relative", 0.097), "angle_of_repose_deg": ("absolute", 2.6)},
+    "dem": {"runout_norm": ("absolute", 0.08), "angle_of_repose_deg": ("absolute", 1.0)},
+}
+COMPARED = (("angle_of_repose_deg", "angle of repose", "°"), ("runout_norm", "(L∞ − L0)/L0", ""))
+
+
+def _spread(run, comparison, quantity):
+    """One engine's run-to-run range of ``quantity`` for ``run`` (in the quantity's own units)."""
+    kind, value = RUN_TO_RUN_SPREAD["sph" if run.engine == "sph" else "dem"][quantity]
+    if kind == "absolute":
+        return value
+    return value * run.measure("runout_m") / run.L0_m  # a fraction of L∞, as (L∞ − L0)/L0
+
+
+def engine_disagreements(runs, comparisons):
+    """For each pair of runs of different engines on the same side count: each quantity of
+    :data:`COMPARED`, its difference and whether it is beyond the runs' spread, (r_a + r_b) / 2 with r
+    each engine's run-to-run range (:data:`RUN_TO_RUN_SPREAD`): a list of dicts and a sentence each."""
+    out = []
+    for i, a in enumerate(runs):
+        for j in range(i + 1, len(runs)):
+            b = runs[j]
+            if a.engine == b.engine or a.two_sided != b.two_sided:
+                continue
+            for key, name, unit in COMPARED:
+                va, vb = comparisons[i][key], comparisons[j][key]
+                if not (math.isfinite(va) and math.isfinite(vb)):
+                    continue
+                spread = 0.5 * (_spread(a, comparisons[i], key) + _spread(b, comparisons[j], key))
+                beyond = abs(va - vb) > spread
+                verdict = "beyond" if beyond else "within"
+                out.append(
+                    {
+                        "runs": [a.label, b.label],
+                        "quantity": key,
+                        "values": [va, vb],
+                        "difference": va - vb,
+                        "spread": spread,
+                        "beyond_spread": beyond,
+                        "text": f"{name}: {a.label} {va:.3g}{unit}, {b.label} {vb:.3g}{unit}: "
+                        f"{abs(va - vb):.2g}{unit} apart, {verdict} the run-to-run spread ({spread:.2g}{unit}).",
+                    }
+                )
+    return out

@@ -37,7 +37,9 @@ from hybridgran.errors import InputError
 from hybridgran.io.files import atomic_path, output_folder, write_json
 from hybridgran.io.runfolder import SUMMARY_SCHEMA, CollapseRun, is_png, load_run
 from hybridgran.reporting.compare import (
+    RUN_TO_RUN_SPREAD,
     common_profile_times,
+    engine_disagreements,
     experiment_comparison,
     pairwise_differences,
     report_warnings,
@@ -156,7 +158,45 @@ th{background:#eee}.warning{background:#fff3cd;border:1px solid #e0b800;padding:
 img{max-width:100%}figure{margin:.3em 0}figcaption{font-size:.8em;color:#555}code{background:#f4f4f4}"""
 
 
-def render_html(runs, panels, differences, comparisons, warnings, figures):
+def _disagreement_html(disagreements):
+    if not disagreements:
+        return ""
+    sph, dem = RUN_TO_RUN_SPREAD["sph"], RUN_TO_RUN_SPREAD["dem"]
+    return (
+        "<h3>Where the engines disagree</h3><ul>"
+        + "".join(f"<li>{_e(d['text'])}</li>" for d in disagreements)
+        + "</ul><p>Run-to-run spread: the range of one engine's measure over starts that differ only by "
+        f"round-off or the seed (SPH: runout {100 * sph['runout_norm'][1]:g} % of L∞, angle "
+        f"{sph['angle_of_repose_deg'][1]:g}°; DEM: runout {dem['runout_norm'][1]:g} L0, angle "
+        f"{dem['angle_of_repose_deg'][1]:g}°; docs/measurements.md and tests/test_crosscheck.py); "
+        "two runs differ beyond it when their difference exceeds the mean of their ranges.</p>"
+    )
+
+
+def _calibration_html(calibration):
+    """The calibration section: the law's A-surfaces, the stress history against it, mu(I), residuals."""
+    if calibration is None:
+        return ""
+    residuals = [
+        (branch, part, _fmt(r["rms_Pa"]), _fmt(r["relative_rms"]), _fmt(r["n_states"]))
+        for branch, parts in (calibration["law"].data.get("fit_residuals") or {}).items()
+        for part, r in parts.items()
+    ]
+    figures = "".join(
+        f'<figure><img src="{_data_uri(path)}" alt="{_e(path.name)}"><figcaption>{_e(caption)}</figcaption></figure>'
+        for path, caption in calibration["figures"]
+    )
+    return (
+        '<section id="calibration"><h2>Calibration</h2>'
+        f"<p>The law the SPH ran with: {_e(calibration['source'])}.</p>"
+        + figures
+        + "<p>Fit residuals (RMS of the stress misfit, and relative to the data's RMS):</p>"
+        + _table(("branch", "stresses", "RMS (Pa)", "relative", "states"), residuals)
+        + "</section>"
+    )
+
+
+def render_html(runs, panels, differences, comparisons, warnings, figures, disagreements=(), calibration=None):
     parts = [
         f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>hybridgran collapse report</title>"
         f"<style>{_CSS}</style></head><body><h1>Granular collapse: comparison of {len(runs)} run(s)</h1>",
@@ -168,6 +208,7 @@ def render_html(runs, panels, differences, comparisons, warnings, figures):
             + "".join(f"<li>{_e(w)}</li>" for w in warnings)
             + "</ul></section>"
         )
+    parts.append(_calibration_html(calibration))
     parts.append(
         '<section id="profiles"><h2>Free-surface profiles</h2>'
         "<p>Each panel overlays every run at the output time nearest a common target time; the "
@@ -180,7 +221,7 @@ def render_html(runs, panels, differences, comparisons, warnings, figures):
         + _table(_DEPOSIT_HEADER, _deposit_rows(runs))
         + "<p>Definitions (shared by all engines): runout = first x where h &lt; 2 % of H0 scanning "
         "outward; final height = max h at rest; angle = least-squares slope of the profile where "
-        "20 % ≤ h ≤ 80 % of the final height.</p></section>"
+        "20 % ≤ h ≤ 80 % of the final height.</p>" + _disagreement_html(disagreements) + "</section>"
     )
     diff_rows = [
         (d["reference"], d["other"], _fmt(1e3 * d["H0_m"]), _fmt(d["error"]), _fmt(100 * d["error"]))
@@ -252,7 +293,10 @@ def render_html(runs, panels, differences, comparisons, warnings, figures):
         + "".join(f"<li>{_e(s)}</li>" for s in refs)
         + "</ul></section>"
     )
-    parts.append('<section id="provenance"><h2>Provenance</h2>' + _provenance_table(runs) + "</section>")
+    parts.append(
+        '<section id="provenance"><h2>Provenance</h2><details><summary>Every run\'s recorded inputs and versions '
+        "(click to open)</summary>" + _provenance_table(runs) + "</details></section>"
+    )
     parts.append("</body></html>")
     return "\n".join(parts)
 
@@ -260,8 +304,30 @@ def render_html(runs, panels, differences, comparisons, warnings, figures):
 # ---------------------------------------------------------------- front door
 
 
-def build_report(run_dirs, out_dir):
-    """Read every run directory, write the figures, report.json and report.html; return report.html's path."""
+def load_calibration(path, out_dir):
+    """A calibration folder (``hybridgran calibrate``'s: law.json, fig2_stress_history.png) or a law
+    JSON as the report shows it: {law, source, figures: [(png, caption)]}; the A-surfaces and mu(I)
+    figures are drawn into ``out_dir`` (:func:`hybridgran.constitutive.lawtools.plot_law`)."""
+    from hybridgran.constitutive.lawfile import Law
+    from hybridgran.constitutive.lawtools import plot_law
+
+    path = Path(path)
+    law = Law.load(path / "law.json" if path.is_dir() else path)
+    captions = {
+        "law_A_surfaces.png": "A1 over scalar normal strain and bulk density, A4 over scalar shear strain and "
+        "bulk density, each branch, over the law's valid range (the paper's Fig. 1)",
+        "law_mu_i.png": "mu(I) and phi(I): the DEM points and the fitted curves",
+    }
+    figures = [(Path(p), captions[Path(p).name]) for p in plot_law(law, out_dir)]
+    history = path / "fig2_stress_history.png" if path.is_dir() else None
+    if history is not None and is_png(history):
+        figures.insert(1, (history, "the DEM stresses against the law along compression, loading and unloading"))
+    return {"law": law, "source": str(law.path), "figures": figures}
+
+
+def build_report(run_dirs, out_dir, calibration=None):
+    """Read every run directory (and the calibration folder or law file, when given), write the figures,
+    report.json and report.html; return report.html's path."""
     run_dirs = [Path(d) for d in run_dirs]
     if not run_dirs:
         raise InputError("report needs at least one run directory")
@@ -270,6 +336,8 @@ def build_report(run_dirs, out_dir):
     panels = common_profile_times(runs)
     differences = pairwise_differences(runs)
     comparisons = [experiment_comparison(r) for r in runs]
+    disagreements = engine_disagreements(runs, comparisons)
+    calibration = None if calibration is None else load_calibration(calibration, out_dir)
     warnings = report_warnings(runs)
     figures = {
         "profiles": plot_profiles(runs, panels, out_dir / "profiles.png"),
@@ -282,13 +350,16 @@ def build_report(run_dirs, out_dir):
             "profile_panels": [{"title": t, "times_s": ts} for t, ts in panels],
             "profile_differences": differences,
             "experiments": comparisons,
+            "engine_disagreements": disagreements,
+            "calibration": None if calibration is None else calibration["source"],
             "warnings": warnings,
             "paper_angle_of_repose_deg": PAPER_ANGLE_OF_REPOSE_DEG,
         },
     )
     path = out_dir / "report.html"
     with atomic_path(path) as tmp:
-        tmp.write_text(render_html(runs, panels, differences, comparisons, warnings, figures), encoding="utf-8")
+        text = render_html(runs, panels, differences, comparisons, warnings, figures, disagreements, calibration)
+        tmp.write_text(text, encoding="utf-8")
     return path
 
 
