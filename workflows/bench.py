@@ -30,7 +30,7 @@ def main(argv=None):
     p.add_argument("--install-pysph", type=Path, metavar="DIR", help="venv with pysph==1.0b2 for the peer")
     p.add_argument("--no-peer", action="store_true")
     p.add_argument("--only", default="", help=f"comma list of sections: {', '.join(SECTIONS)}")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--jobs", type=int, default=2, help="stability cases run side by side (as hybridgran bench)")
     p.add_argument("--scheduler", help="Dask scheduler address for the stability sweep, or 'pool'")
     args = p.parse_args(argv)
     suite = "smoke" if args.smoke else args.suite
@@ -48,7 +48,7 @@ def main(argv=None):
         dem_reference=args.dem_reference,
         peer=False if args.no_peer else None,
         only=only,
-        workers=args.workers,
+        workers=args.jobs,
         scheduler=args.scheduler,
     )
     print((args.out / "README_table.md").read_text())

@@ -62,10 +62,10 @@ def main(argv=None):
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--smoke", action="store_true")
     p.add_argument("--scene", default="one-sided")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--jobs", type=int, default=2, help="cases run side by side")
     p.add_argument("--scheduler", help="Dask scheduler address, or 'pool' for a process pool")
     args = p.parse_args(argv)
-    s = run_sweep(args.out, smoke=args.smoke, scene=args.scene, workers=args.workers, scheduler=args.scheduler)
+    s = run_sweep(args.out, smoke=args.smoke, scene=args.scene, workers=args.jobs, scheduler=args.scheduler)
     c = s["counts"]
     print(
         f"{s['n_cases']} cases: {c['stable']} stable, {c['unstable-diagnosed']} unstable-diagnosed, "
