@@ -35,11 +35,16 @@ def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     out_dir = output_folder(out_dir)
     with _stage(1, "quick DEM shear-cell calibration (LAMMPS)"):
         summary = calibrate("quick", out_dir=out_dir / "calibration")
+    runlog.log_values(summary, "calibration")
     say(f"      law: {summary['law']}")
     with _stage(2, f"SPH collapse, scene {scene} (quick size), with the fitted law"):
-        run_collapse(resolve_scene(scene, "quick"), law=Law.load(summary["law"]), out_dir=out_dir / "sph")
+        sph_scene = resolve_scene(scene, "quick")
+        runlog.log_values(dict(sph_scene.values), "sph scene")
+        summary = run_collapse(sph_scene, law=Law.load(summary["law"]), out_dir=out_dir / "sph")
+    runlog.log_values(summary, "sph")
     with _stage(3, f"DEM cross-check ({engine}, quick preset)"):
-        run_crosscheck(engine, scene, "quick", {}, out_dir / engine)
+        summary = run_crosscheck(engine, scene, "quick", {}, out_dir / engine)
+    runlog.log_values(summary, engine)
     with _stage(4, "comparison report"):
         runs = [out_dir / "sph", out_dir / engine]
         return build_report(runs, out_dir / "report", calibration=out_dir / "calibration")
