@@ -71,6 +71,7 @@ def calibrate(
         "fit_residuals": law_data["fit_residuals"],
         "fit_residuals_by_path": heldout["by_path"],
         "stress_level_test": heldout["stress_level_test"],
+        "noise_floor": _noise_floor(states),
         "mu_i": {k: law_data["mu_i"][k] for k in MU_I_SUMMARY} if "mu_i" in law_data else None,
         "law_density_range_kgm3": law_data["valid_range"]["bulk_density_kgm3"],
         "law": str(out_dir / "law.json"),
@@ -233,6 +234,20 @@ def _residuals(law, states):
                 out[f"{key}.normal"] = relative_rms(pred[:, :3], t[:, :3])
                 out[f"{key}.shear"] = relative_rms(pred[:, 3:], t[:, 3:])
                 out[f"{key}.normal.of_stress"] = relative_rms(pred[:, :3], t[:, :3], reference=t[:, :3] + s0[:, :3])
+    return out
+
+
+def _noise_floor(states):
+    """Per path: the RMS of the cell's sigma_zz about the plate's load sigmaN (which the cell must carry in
+    static balance) over the RMS of the normal stress changes fitted: the relative RMS that the DEM's own
+    fluctuations leave to any law of the mean response."""
+    szz = np.asarray(states["szz_Pa"]) + np.asarray(states["s0zz_Pa"])
+    out = {}
+    for path in sorted(set(np.asarray(states["path"]).tolist())):
+        sel = np.asarray(states["path"]) == path
+        target = np.column_stack([states[c] for c in STRESS_COLUMNS[:3]])[sel]
+        deviation = szz[sel] - np.asarray(states["normal_stress_Pa"])[sel]
+        out[f"{path}.normal"] = float(np.sqrt(np.mean(deviation**2)) / np.sqrt(np.mean(target**2)))
     return out
 
 
