@@ -201,6 +201,9 @@ def _fit_law(strain, stress, sigma0, rho, branch, level, cfg, materials, seed):
         "heldout": f"states at sigmaN = {cfg.heldout_stress_Pa} Pa are not fitted (the test set)",
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+    # each state's misfit relative to its confining stress: the states span 9 x in sigmaN, and an
+    # unweighted fit would be the 900 Pa states' fit
+    weight = 1.0 / np.linalg.norm(sigma0[:, :3], axis=1) ** 2
     return fit_law(
         strain,
         stress,
@@ -208,6 +211,7 @@ def _fit_law(strain, stress, sigma0, rho, branch, level, cfg, materials, seed):
         branch,
         sigma0=sigma0,
         stress_level=level,
+        weight=weight,
         provenance=provenance,
         description=f"A1..A6 fitted to the DEM shear cell, preset {cfg.name}",
     )
