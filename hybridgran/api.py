@@ -265,7 +265,16 @@ def calibrate(
     )
 
 
-def collapse(scene="one-sided", law=None, overrides=None, out=None, materials=None, resume=False, progress=False):
+def collapse(
+    scene="one-sided",
+    law=None,
+    overrides=None,
+    out=None,
+    materials=None,
+    resume=False,
+    keep_checkpoint=False,
+    progress=False,
+):
     """Run an SPH collapse (``hybridgran collapse``): settle the bed, remove the scene's walls, run to rest
     or ``sph.t_end_s``.
 
@@ -280,6 +289,7 @@ def collapse(scene="one-sided", law=None, overrides=None, out=None, materials=No
         temporary folder that is removed afterwards (the result still holds summary, profiles, particles).
     materials : materials TOML path, a Materials, or None for the packaged glass beads.
     resume : continue from ``out``/checkpoint.npz (needs ``out``).
+    keep_checkpoint : leave ``out``/checkpoint.npz when the run finishes (else removed).
     progress : show a progress bar.
 
     Returns
@@ -303,7 +313,14 @@ def collapse(scene="one-sided", law=None, overrides=None, out=None, materials=No
             return CollapseResult.read(tmp, Particles(**final), keep_path=False)
     out = _folder_arg("out", out)
     run_collapse(
-        scene, law=law, materials=materials, out_dir=out, resume=bool(resume), progress=progress, final_state=final
+        scene,
+        law=law,
+        materials=materials,
+        out_dir=out,
+        resume=bool(resume),
+        keep_checkpoint=bool(keep_checkpoint),
+        progress=progress,
+        final_state=final,
     )
     return CollapseResult.read(out, Particles(**final))
 

@@ -1,5 +1,5 @@
 """Physics of the SPH solver on small beds: rest, hydrostatic and Janssen stress, mass, blow-up
-detection, the collapse itself, two-sided symmetry, checkpoint/resume."""
+detection, the collapse itself, two-sided symmetry (checkpoint/resume: test_checkpoint.py)."""
 
 import json
 
@@ -165,18 +165,6 @@ def test_collapse_outputs(one_sided):
     assert released.min() > 0.0
     # a dissipative collapse: its kinetic energy never exceeds the potential energy it has released
     assert np.all(energy["kinetic_energy_J"][later] <= released)
-
-
-def test_resume_from_checkpoint_reaches_the_same_deposit(one_sided, tmp_path):
-    import shutil
-
-    s, out = one_sided
-    copy = tmp_path / "resumed"
-    shutil.copytree(out, copy)
-    r = run_collapse(load_scene("one-sided", COARSE), out_dir=copy, resume=True, progress=False)
-    assert r["n_steps"] == pytest.approx(s["n_steps"], rel=0.05)
-    assert abs(r["runout_m"] - s["runout_m"]) <= 0.004 + 1e-12
-    assert r["final_height_m"] == pytest.approx(s["final_height_m"], abs=0.004)
 
 
 def test_two_sided_collapse_is_symmetric(tmp_path):

@@ -23,6 +23,9 @@ def add_cli(subparsers):
     add_set(p)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    p.add_argument(
+        "--keep-checkpoint", action="store_true", help="keep OUT/checkpoint.npz when the run finishes (else removed)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=handler)
     return p
@@ -40,6 +43,7 @@ def handler(args):
         materials=args.materials,
         out_dir=Path(args.out),
         resume=args.resume,
+        keep_checkpoint=args.keep_checkpoint,
         progress=False if args.quiet else None,
     )
     print(

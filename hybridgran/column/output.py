@@ -29,6 +29,7 @@ from hybridgran.io.files import atomic_path, write_csv, write_json
 
 PACKING_RANGE = (0.45, 0.65)  # colour scale of every packing-fraction map (SPH and DEM)
 PACKING_COLORMAP = "viridis"
+FRAMES = "frames"  # the folder of the VTU frames
 MAP_TIMES_S = (0.01, 0.05, 0.1, 0.2, 0.4)  # Fig. 3's 0.01 s and 0.05 s, then later; plus the last frame
 
 
@@ -126,7 +127,7 @@ class CollapseRecorder:
         points = np.asarray(positions, float)
         if points.shape[1] == 2:
             points = np.column_stack([points[:, 0], np.zeros(len(points)), points[:, 1]])
-        name = f"frames/frame_{self.n_frames:05d}.vtu"
+        name = f"{FRAMES}/frame_{self.n_frames:05d}.vtu"
         mesh = meshio.Mesh(points, [("vertex", np.arange(len(points)).reshape(-1, 1))], point_data=fields)
         with atomic_path(self.out_dir / name) as tmp:
             # raw binary: zlib costs about eight times the write for files a quarter smaller
@@ -166,10 +167,10 @@ class CollapseRecorder:
     def write_profiles(self):
         return write_csv(self.out_dir / "profiles.csv", self.rows)
 
-    def finish(self, summary, extra_figures=()):
+    def finish(self, summary, extra_figures=(), figures=True):
         """Write profiles.csv, figures and summary.json (the engine's ``summary`` + deposit + geometry).
         ``extra_figures``: the engine's own figure jobs (see :func:`hybridgran.io.figures.render`),
-        drawn beside the recorder's."""
+        drawn beside the recorder's; ``figures=False``: none (the partial results at a checkpoint)."""
         self.write_profiles()
         if self.energy["time_s"]:
             write_csv(self.out_dir / "energy.csv", self.energy)
@@ -184,6 +185,7 @@ class CollapseRecorder:
         data["geometry"] = asdict(g)
         data["n_frames"] = self.n_frames
         jobs = (self.figure_jobs() if self.figures and self.last is not None else []) + list(extra_figures)
+        jobs = jobs if figures else []
         if jobs:
             data["figures"] = [Path(p).name for p in render(jobs)]
         write_json(self.out_dir / "summary.json", data)
@@ -246,7 +248,7 @@ class CollapseRecorder:
 
     # --- checkpoints --------------------------------------------------------------------------
     def state(self):
-        """Picklable-free state (plain lists/arrays) for a checkpoint."""
+        """The recorded frames as plain lists and arrays, for a checkpoint (:mod:`hybridgran.io.checkpoint`)."""
         maps = {str(k): [v[0], v[1], v[2], v[3]] for k, v in self.maps.items()}
         return {
             "rows": self.rows,

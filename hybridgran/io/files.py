@@ -39,12 +39,16 @@ def provenance_path(path):
         return str(path)
 
 
+TEMPORARY_MARK = ".tmp-"  # in the names of atomic_path's temporaries: .NAME.tmp-XXXXXXXX.SUFFIX
+
+
 @contextmanager
 def atomic_path(path):
-    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds."""
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds
+    (a killed process can leave the temporary: :func:`remove_temporaries`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TEMPORARY_MARK}", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
@@ -53,6 +57,15 @@ def atomic_path(path):
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def remove_temporaries(*folders):
+    """Remove the temporaries :func:`atomic_path` left in ``folders`` (not below them) when a process
+    was killed while writing; returns their paths."""
+    stale = [p for folder in folders for p in Path(folder).glob(f".*{TEMPORARY_MARK}*") if p.is_file()]
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return stale
 
 
 def _jsonable(obj):

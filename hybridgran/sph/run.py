@@ -7,17 +7,18 @@ the attributes they must cover.
 
 import math
 import os
-import pickle
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from hybridgran.column.deposit import is_at_rest
-from hybridgran.column.output import CollapseRecorder
+from hybridgran.column.output import FRAMES, CollapseRecorder
 from hybridgran.errors import InputError, InstabilityError
+from hybridgran.io import checkpoint
 from hybridgran.io.console import progress_wanted
-from hybridgran.io.files import atomic_path, output_folder
+from hybridgran.io.files import atomic_path, output_folder, read_json, remove_temporaries
 from hybridgran.sph.kernels.sleep import asleep_mask
 from hybridgran.sph.state import (
     Particles,
@@ -30,7 +31,6 @@ from hybridgran.sph.state import (
 from hybridgran.sph.stepper import Stepper
 
 CHECKPOINT = "checkpoint.npz"
-CHECKPOINT_VERSION = 2
 SETTLE_KE_RATIO = 1e-7  # settled: KE below this fraction of the bed's potential energy
 SETTLE_RAMP = 0.5  # fraction of settle_time_s over which gravity is ramped up
 PARALLEL_MIN_PARTICLES = 1000  # granular particles from which the kernels run on every thread
@@ -147,7 +147,7 @@ class Run:
         every = sp["checkpoint_every"]
         filter_every = sp["density_filter_every"]
         depth = self.setup.mass_depth
-        if sp["sleep_speed_mps"] > 0:
+        if sp["sleep_speed_mps"] > 0 and self.stepper.sleep is None:  # a resumed run has its own
             dt = self.stepper.time_step(self.p)
             self.stepper.enable_sleep(sp["sleep_speed_mps"], max(2, math.ceil(sp["sleep_after_s"] / dt)))
         bar = self._bar(t_end)
@@ -157,8 +157,9 @@ class Run:
                 if self.t >= self.next_output - 1e-12:
                     self.output()
                     self.next_output = self.n_outputs * interval
-                    if every and self.out_dir is not None and self.n_outputs % every == 0:
-                        self.write_checkpoint()
+                    if every and self.out_dir is not None and (self.n_outputs - 1) % every == 0:
+                        self.write_checkpoint()  # from t = 0 on: a resume never repeats the settling
+                        self.recorder.finish(self.summary(status="partial"), figures=False)
                 if self.t >= t_end - 1e-12 or (self.at_rest and self.stop_at_rest):
                     break
                 dt_cfl = self.stepper.time_step(self.p)
@@ -268,7 +269,8 @@ class Run:
             self.recorder.add_energy(self.t, kinetic_energy(self.p, self.setup.mass_depth), self.released_potential())
         self.n_outputs += 1
 
-    def summary(self):
+    def summary(self, status=None):
+        """summary.json's engine part; ``status`` "partial" while the run goes on (at a checkpoint)."""
         s = self.setup
         sc = self.scene
         law = s.law
@@ -278,7 +280,7 @@ class Run:
             "scene": sc.name,
             "scene_source": sc.source,
             "kind": sc.kind,
-            "status": "unstable" if self.diagnosis else "ok",
+            "status": status or ("unstable" if self.diagnosis else "ok"),
             "diagnosis": self.diagnosis,
             "n_particles": self.p.nf if self.p is not None else 0,
             "n_steps": n_steps,
@@ -329,30 +331,25 @@ class Run:
         )
 
     # --- checkpoints -------------------------------------------------------------------------
+    def input_hashes(self):
+        """sha256 of what a checkpoint's run was made from: the scene (less RESUME_MAY_CHANGE), law, materials."""
+        return {
+            "scene": checkpoint.text_hash(_resumable(self.scene.as_dict())),
+            "law": checkpoint.text_hash(self.setup.law.data),
+            "materials": checkpoint.text_hash(self.setup.materials.as_dict()),
+        }
+
     def write_checkpoint(self):
-        p = self.p
-        arrays = {f"p_{k}": v for k, v in p.arrays().items()}
-        meta = {
-            "version": CHECKPOINT_VERSION,
-            "nf": p.nf,
-            "t": self.t,
-            "step_count": self.step_count,
-            "settle_steps": self.settle_steps,
-            "settle_time": self.settle_time,
-            "next_output": self.next_output,
-            "n_outputs": self.n_outputs,
-            "stepping_wall": self.stepping_wall,
-            "n_builds": self.stepper.nl.n_builds,
-            "awake_steps": self.stepper.awake_steps,
-            "law_range": self.stepper.law_range.state(),
-            "rest_since": self.rest_since,
-            "scene": self.scene.as_dict(),
+        """The whole state of the collapse stage, so that a resumed run is bit-identical to one never stopped."""
+        arrays = {f"p_{k}": v for k, v in self.p.arrays().items()}
+        arrays["z0"], arrays["z0_ids"] = self.z0, self.z0_ids
+        state = {
+            "run": {key: getattr(self, key) for key in RUN_STATE},
+            "stepper": self.stepper.state(),
             "recorder": self.recorder.state(),
         }
-        blob = np.frombuffer(pickle.dumps(meta), dtype=np.uint8)
-        with atomic_path(self.out_dir / CHECKPOINT) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, meta=blob, z0=self.z0, z0_ids=self.z0_ids, **arrays)
+        meta = {"nf": self.p.nf, "inputs": self.input_hashes(), "state": checkpoint.pack(state, arrays)}
+        checkpoint.write(self.out_dir / CHECKPOINT, meta, arrays)
 
     def dump_state(self, path):
         """The state at a blow-up, for diagnosis (finite arrays only; not an output product)."""
@@ -362,42 +359,66 @@ class Run:
                 np.savez(fh, t=self.t, nf=self.p.nf, **arrays)
 
     def restore_checkpoint(self):
+        """Continue from OUT/checkpoint.npz; InputError (one line) if it is damaged or from another run."""
         path = self.out_dir / CHECKPOINT
-        if not path.is_file():
-            raise InputError(f"--resume: no checkpoint {path}")
-        with np.load(path) as data:
-            meta = pickle.loads(data["meta"].tobytes())
-            if meta.get("version") != CHECKPOINT_VERSION:
-                raise InputError(f"{path}: checkpoint version {meta.get('version')}, expected {CHECKPOINT_VERSION}")
-            if _resumable(meta["scene"]) != _resumable(self.scene.as_dict()):
+        meta, arrays = checkpoint.read(path)
+        try:
+            inputs, nf = meta["inputs"], int(meta["nf"])
+            state = checkpoint.unpack(meta["state"], arrays)
+            particles = {k[2:]: v for k, v in arrays.items() if k.startswith("p_")}
+            z0, z0_ids = arrays["z0"], arrays["z0_ids"]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"{path}: checkpoint lacks {exc} (written by another version?)") from None
+        for what, digest in self.input_hashes().items():
+            if inputs.get(what) != digest:
                 raise InputError(
-                    f"{path}: checkpoint was written for a different scene (or --set values); "
-                    f"only {sorted(RESUME_MAY_CHANGE)} may change on --resume"
+                    f"{path}: checkpoint was written for a different {what}"
+                    + (f" (or --set values); only {', '.join(RESUME_MAY_CHANGE)} may change" if what == "scene" else "")
                 )
-            arr = {k[2:]: data[k].copy() for k in data.files if k.startswith("p_")}
-            self.z0, self.z0_ids = data["z0"].copy(), data["z0_ids"].copy()
-        self.p = Particles(nf=int(meta["nf"]), **arr)
-        for key in (
-            "t",
-            "step_count",
-            "settle_steps",
-            "settle_time",
-            "next_output",
-            "n_outputs",
-            "stepping_wall",
-            "rest_since",
-        ):
-            setattr(self, key, meta[key])
-        self.recorder.restore(meta["recorder"])
+        self.p = Particles(nf=nf, **particles)
+        self.z0, self.z0_ids = z0, z0_ids
+        for key in RUN_STATE:
+            setattr(self, key, state["run"][key])
+        self.recorder.restore(state["recorder"])
+        self.stepper.restore(state["stepper"])
         self.stage = "collapse"
-        self.stepper.nl.n_builds = int(meta["n_builds"])
-        self.stepper.awake_steps = int(meta.get("awake_steps", 0))
-        if "law_range" in meta:
-            self.stepper.law_range.restore(meta["law_range"])
-        self.stepper.neighbours(self.p, force=True)
 
 
+RUN_STATE = (  # the Run's attributes a checkpoint saves (besides the particles and z0)
+    "t",
+    "step_count",
+    "settle_steps",
+    "settle_time",
+    "next_output",
+    "n_outputs",
+    "stepping_wall",
+    "rest_since",
+    "at_rest",
+    "ke_ratio",
+)
 RESUME_MAY_CHANGE = ("sph.t_end_s", "sph.checkpoint_every", "output.vtu", "output.figures", "output.fields")
+
+
+def _resume(run):
+    """Restore ``run`` from its checkpoint; a run stopped before its first one starts again (one line
+    says so); a finished run whose checkpoint is gone is an InputError."""
+    out = run.out_dir
+    if out is None:
+        raise InputError("--resume needs the output folder of the run to continue")
+    remove_temporaries(out, out / FRAMES)
+    if (out / CHECKPOINT).is_file():
+        run.restore_checkpoint()
+        return
+    try:
+        status = read_json(out / "summary.json").get("status")
+    except (OSError, ValueError, AttributeError):
+        status = None
+    if status not in (None, "partial"):
+        raise InputError(
+            f"{out}: the run there has finished and left no {CHECKPOINT} (keep one with --keep-checkpoint); "
+            "--overwrite runs it again"
+        )
+    print(f"--resume: no {CHECKPOINT} in {out} (stopped before its first): starting again", file=sys.stderr)
 
 
 def _resumable(nested):
@@ -409,8 +430,20 @@ def _resumable(nested):
     return out
 
 
-def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False, progress=None, final_state=None):
+def run_collapse(
+    scene,
+    *,
+    law=None,
+    materials=None,
+    out_dir=None,
+    resume=False,
+    keep_checkpoint=False,
+    progress=None,
+    final_state=None,
+):
     """Run a collapse scene; write outputs to ``out_dir`` (if given); return the summary dict.
+    ``resume``: continue from ``out_dir``'s checkpoint (from the start if the run stopped before its first);
+    ``keep_checkpoint``: leave the last checkpoint of a finished run (else it is removed);
     ``final_state``: a dict that receives :meth:`Run.final_particles` at the end (the Python API's particles).
 
     On a blow-up the frames written so far stay, summary.json records the diagnosis, and the
@@ -425,7 +458,7 @@ def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False,
     layers = scene.sph["depth_layers"] if scene.physics["dimension"] == 3 else 1
     numba.set_num_threads(thread_count(nx * nz * layers))
     if resume:
-        run.restore_checkpoint()
+        _resume(run)
     try:
         if run.stage == "settle":
             run.settle()
@@ -444,6 +477,8 @@ def run_collapse(scene, *, law=None, materials=None, out_dir=None, resume=False,
         raise
     run.wall_time = time.perf_counter() - start
     summary = run.finish()
+    if out_dir is not None and not keep_checkpoint:
+        (out_dir / CHECKPOINT).unlink(missing_ok=True)
     run.stepper.law_range.warn(summary["law"]["path"])
     run.summary_data = summary
     if final_state is not None:

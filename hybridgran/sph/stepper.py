@@ -114,6 +114,34 @@ class Stepper:
         self.kernels = kernel_table(timer)
         self._build = None if timer is None else timer.wrap("NeighbourList.build", self.nl.build)
 
+    def state(self):
+        """What the next steps depend on besides the particles (a checkpoint): the neighbour table,
+        the sleep settings and sets, the first step's dt and row length (the blow-up checks), the tallies.
+        A set derived once and kept (the awake set, its tension flag) is saved, not re-derived."""
+        return {
+            "nl": self.nl.state(),
+            "dt0": self.dt0,
+            "typical_row": self.typical_row,
+            "sleep": self.sleep,
+            "active": self._active,
+            "dummies": self._dummies,
+            "asleep_in_tension": bool(self._asleep_in_tension),
+            "rebuild_next": self._rebuild_next,
+            "awake_steps": self.awake_steps,
+            "law_range": self.law_range.state(),
+        }
+
+    def restore(self, state):
+        """Inverse of :meth:`state`."""
+        self.nl.restore(state["nl"])
+        self.dt0, self.typical_row = state["dt0"], state["typical_row"]
+        self.sleep = None if state["sleep"] is None else (float(state["sleep"][0]), int(state["sleep"][1]))
+        self._active, self._dummies = state["active"], state["dummies"]
+        self._asleep_in_tension = bool(state["asleep_in_tension"])
+        self._rebuild_next = bool(state["rebuild_next"])
+        self.awake_steps = int(state["awake_steps"])
+        self.law_range.restore(state["law_range"])
+
     def enable_sleep(self, speed_mps, n_quiet):
         """From now on particles slower than ``speed_mps`` for ``n_quiet`` steps sleep (sleep.py)."""
         self.sleep = (float(speed_mps), int(n_quiet))

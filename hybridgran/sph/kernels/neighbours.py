@@ -279,6 +279,30 @@ class NeighbourList:
         )
         return most <= self.capacity
 
+    def state(self):
+        """The table as built (a checkpoint): a resumed run continues on the same rows in the same
+        order, as a rebuild would change the pair sums' order and so the last bits of every sum."""
+        if self.anchor is None:
+            return None
+        return {
+            "capacity": self.capacity,
+            "n_builds": self.n_builds,
+            "n_moving": len(self.anchor),
+            "nbr": self.nbr,
+            "nnb": self.nnb,
+            "built": self.built,
+        }
+
+    def restore(self, state):
+        """Inverse of :meth:`state`; the cell binning is recomputed from the build's positions."""
+        if state is None:
+            return
+        self.capacity, self.n_builds = int(state["capacity"]), int(state["n_builds"])
+        self.nbr, self.nnb, self.built = state["nbr"], state["nnb"], state["built"]
+        self.anchor = self.built[: int(state["n_moving"])]
+        self._bins = self._bin(self.built)
+        self.cell = self._bins[0]
+
     def needs_rebuild(self, pos, n_moving):
         if self.anchor is None or len(self.anchor) != n_moving or len(self.nnb) != len(pos):
             return True
