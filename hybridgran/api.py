@@ -272,6 +272,7 @@ def collapse(
     out=None,
     materials=None,
     resume=False,
+    overwrite=False,
     keep_checkpoint=False,
     progress=False,
 ):
@@ -289,6 +290,8 @@ def collapse(
         temporary folder that is removed afterwards (the result still holds summary, profiles, particles).
     materials : materials TOML path, a Materials, or None for the packaged glass beads.
     resume : continue from ``out``/checkpoint.npz (needs ``out``).
+    overwrite : replace an earlier collapse run in ``out`` (its own files only; without it such a folder
+        is refused).
     keep_checkpoint : leave ``out``/checkpoint.npz when the run finishes (else removed).
     progress : show a progress bar.
 
@@ -318,6 +321,7 @@ def collapse(
         materials=materials,
         out_dir=out,
         resume=bool(resume),
+        overwrite=bool(overwrite),
         keep_checkpoint=bool(keep_checkpoint),
         progress=progress,
         final_state=final,

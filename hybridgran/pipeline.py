@@ -29,7 +29,8 @@ def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     print(f"      law: {summary['law']} ({time.perf_counter() - t:.0f} s)")
 
     t = _stage(2, f"SPH collapse, scene {scene} (quick size), with the fitted law")
-    run_collapse(resolve_scene(scene, "quick"), law=Law.load(summary["law"]), out_dir=out_dir / "sph")
+    # a pipeline run again replaces its SPH stage's files (only those: hybridgran.io.runfiles)
+    run_collapse(resolve_scene(scene, "quick"), law=Law.load(summary["law"]), out_dir=out_dir / "sph", overwrite=True)
     print(f"      {out_dir / 'sph'} ({time.perf_counter() - t:.0f} s)")
 
     t = _stage(3, f"DEM cross-check ({engine}, quick preset)")

@@ -162,7 +162,9 @@ def run_collapse_case(
     goes on where it stopped)."""
     out_dir = Path(out_dir)
     if engine == "sph":
-        argv = hybridgran_command("collapse", "--scene", scene, *settings_args(settings), "--out", out_dir)
+        argv = hybridgran_command(
+            "collapse", "--scene", scene, *settings_args(settings), "--out", out_dir, "--overwrite"
+        )
         if law is not None:
             argv += ["--law", str(law)]
     else:

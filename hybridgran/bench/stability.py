@@ -158,7 +158,7 @@ def run_case(case, scene, root, law_path=None):
         settings.update({"sph.initial_disorder": case.params["disorder"], "sph.seed": 1})
     if case.params.get("long_run"):
         settings["sph.stop_at_rest"] = False  # look for slow drift after the deposit has stopped
-    cli = ["collapse", "--scene", scene, *settings_args(settings), "--out", str(out_dir)]
+    cli = ["collapse", "--scene", scene, *settings_args(settings), "--out", str(out_dir), "--overwrite"]
     if law is not None:
         cli += ["--law", str(law)]
     argv = hybridgran_command(*cli)

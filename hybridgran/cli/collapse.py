@@ -24,6 +24,11 @@ def add_cli(subparsers):
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
     p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier collapse run in OUT: remove the files it wrote (and only those) first",
+    )
+    p.add_argument(
         "--keep-checkpoint", action="store_true", help="keep OUT/checkpoint.npz when the run finishes (else removed)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -43,6 +48,7 @@ def handler(args):
         materials=args.materials,
         out_dir=Path(args.out),
         resume=args.resume,
+        overwrite=args.overwrite,
         keep_checkpoint=args.keep_checkpoint,
         progress=False if args.quiet else None,
     )

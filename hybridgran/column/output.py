@@ -30,6 +30,7 @@ from hybridgran.io.files import atomic_path, write_csv, write_json
 PACKING_RANGE = (0.45, 0.65)  # colour scale of every packing-fraction map (SPH and DEM)
 PACKING_COLORMAP = "viridis"
 FRAMES = "frames"  # the folder of the VTU frames
+PRODUCTS = ("summary.json", "profiles.csv", "energy.csv", "collapse.pvd", FRAMES, "packing_maps.png", "profiles.png")
 MAP_TIMES_S = (0.01, 0.05, 0.1, 0.2, 0.4)  # Fig. 3's 0.01 s and 0.05 s, then later; plus the last frame
 
 
@@ -66,8 +67,11 @@ def half_profiles(geometry, positions, top_offset, x_max):
 class CollapseRecorder:
     """Collects output frames of one run and writes the files of the module docstring."""
 
-    def __init__(self, out_dir, geometry, *, engine, vtu=True, figures=True, map_times_s=MAP_TIMES_S):
+    def __init__(self, out_dir, geometry, *, engine, vtu=True, figures=True, map_times_s=MAP_TIMES_S, claim=None):
+        """``claim(name)``: the path to write the output ``name`` to, listed first as the run's own
+        (:meth:`hybridgran.io.runfiles.RunFiles.claim`); default ``out_dir / name``."""
         self.out_dir = Path(out_dir)
+        self.claim = claim or (lambda name: self.out_dir / name)
         self.geometry = geometry
         self.engine = engine
         self.vtu = vtu
@@ -129,7 +133,7 @@ class CollapseRecorder:
             points = np.column_stack([points[:, 0], np.zeros(len(points)), points[:, 1]])
         name = f"{FRAMES}/frame_{self.n_frames:05d}.vtu"
         mesh = meshio.Mesh(points, [("vertex", np.arange(len(points)).reshape(-1, 1))], point_data=fields)
-        with atomic_path(self.out_dir / name) as tmp:
+        with atomic_path(self.claim(name)) as tmp:
             # raw binary: zlib costs about eight times the write for files a quarter smaller
             # (measured in docs/history.md)
             meshio.write(tmp, mesh, file_format="vtu", compression=None)
@@ -140,7 +144,7 @@ class CollapseRecorder:
         lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="0.1">', "  <Collection>"]
         lines += [f'    <DataSet timestep="{t!r}" part="0" file="{f}"/>' for t, f in self.pvd]
         lines += ["  </Collection>", "</VTKFile>", ""]
-        with atomic_path(self.out_dir / "collapse.pvd") as tmp:
+        with atomic_path(self.claim("collapse.pvd")) as tmp:
             tmp.write_text("\n".join(lines))
 
     # --- results ----------------------------------------------------------------------------
@@ -165,7 +169,7 @@ class CollapseRecorder:
         return out
 
     def write_profiles(self):
-        return write_csv(self.out_dir / "profiles.csv", self.rows)
+        return write_csv(self.claim("profiles.csv"), self.rows)
 
     def finish(self, summary, extra_figures=(), figures=True):
         """Write profiles.csv, figures and summary.json (the engine's ``summary`` + deposit + geometry).
@@ -173,7 +177,7 @@ class CollapseRecorder:
         drawn beside the recorder's; ``figures=False``: none (the partial results at a checkpoint)."""
         self.write_profiles()
         if self.energy["time_s"]:
-            write_csv(self.out_dir / "energy.csv", self.energy)
+            write_csv(self.claim("energy.csv"), self.energy)
         data = dict(summary)
         data.setdefault("engine", self.engine)
         if self.last is not None:
@@ -188,21 +192,24 @@ class CollapseRecorder:
         jobs = jobs if figures else []
         if jobs:
             data["figures"] = [Path(p).name for p in render(jobs)]
-        write_json(self.out_dir / "summary.json", data)
+        write_json(self.claim("summary.json"), data)
         return data
 
     def figure_jobs(self):
         """No-argument callables that draw packing_maps.png (the map times and the last frame) and
-        profiles.png, each returning its path (for :func:`hybridgran.io.figures.render`)."""
+        profiles.png, each returning its path (for :func:`hybridgran.io.figures.render`). Their names are
+        claimed here, in this process: render may draw them in forked workers."""
         frames = [self.maps[t] for t in sorted(self.maps)]
         if self.last is not None and (not frames or frames[-1][0] < self.last[0]):
             t, x, z, _, pk = self.last
             frames.append((t, x, z, pk))
         frames = [f for f in frames if f[3] is not None]
-        jobs = [lambda: self._plot_packing_maps(frames)] if frames else []
+        jobs = [(lambda: self._plot_packing_maps(frames), "packing_maps.png")] if frames else []
         if self.rows["time_s"]:
-            jobs.append(self._plot_profiles)
-        return jobs
+            jobs.append((self._plot_profiles, "profiles.png"))
+        for _, name in jobs:
+            self.claim(name)
+        return [job for job, _ in jobs]
 
     def _plot_packing_maps(self, frames):
         x_all = np.concatenate([x for _, x, _, _ in frames])
@@ -218,7 +225,7 @@ class CollapseRecorder:
             ax.set_title(f"t = {t:.3f} s", fontsize=9)
         axes[-1].set_xlabel("x (m)")
         fig.colorbar(sc, cax=cax, label="packing fraction")
-        return save_png(fig, self.out_dir / "packing_maps.png", dpi=120)
+        return save_png(fig, self.claim("packing_maps.png"), dpi=120)
 
     def _plot_profiles(self):
         plt = pyplot()
@@ -244,7 +251,7 @@ class CollapseRecorder:
         ax.set_ylabel("height (mm)")
         ax.set_aspect("equal")
         ax.legend(fontsize=7, ncol=3)
-        return save_png(fig, self.out_dir / "profiles.png", dpi=120, tight=True)  # equal aspect: crop the margins
+        return save_png(fig, self.claim("profiles.png"), dpi=120, tight=True)  # equal aspect: crop the margins
 
     # --- checkpoints --------------------------------------------------------------------------
     def state(self):

@@ -111,6 +111,8 @@ def _read_summary(path):
         raise InputError(f"{path}: cannot be read ({exc})") from None
     if not isinstance(summary, dict):
         raise InputError(f"{path}: must hold a JSON object, not {type(summary).__name__}")
+    if summary.get("status") == "partial":  # written at a checkpoint of a run still going or stopped
+        raise InputError(f"{path}: the run has not finished (status partial): continue it with --resume")
     missing = [k for k in SUMMARY_SCHEMA if k not in summary]
     if summary.get("engine") in DEM_ENGINES and "grain_diameter_m" not in summary:
         missing.append("grain_diameter_m")

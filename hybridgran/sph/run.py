@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from hybridgran.column.deposit import is_at_rest
-from hybridgran.column.output import FRAMES, CollapseRecorder
+from hybridgran.column.output import PRODUCTS, CollapseRecorder
 from hybridgran.errors import InputError, InstabilityError
 from hybridgran.io import checkpoint
 from hybridgran.io.console import progress_wanted
-from hybridgran.io.files import atomic_path, output_folder, read_json, remove_temporaries
+from hybridgran.io.files import atomic_path, read_json, write_json
+from hybridgran.io.runfiles import RunFiles
 from hybridgran.sph.kernels.sleep import asleep_mask
 from hybridgran.sph.state import (
     Particles,
@@ -31,6 +32,8 @@ from hybridgran.sph.state import (
 from hybridgran.sph.stepper import Stepper
 
 CHECKPOINT = "checkpoint.npz"
+INSTABILITY_STATE = "instability_state.npz"  # the particles at a blow-up, for diagnosis
+OUTPUTS = (*PRODUCTS, CHECKPOINT, INSTABILITY_STATE)  # what a collapse writes into its folder
 SETTLE_KE_RATIO = 1e-7  # settled: KE below this fraction of the bed's potential energy
 SETTLE_RAMP = 0.5  # fraction of settle_time_s over which gravity is ramped up
 PARALLEL_MIN_PARTICLES = 1000  # granular particles from which the kernels run on every thread
@@ -68,10 +71,12 @@ def stress6(sig4):
 class Run:
     """One collapse run: settle, remove walls, collapse, write outputs (and checkpoints)."""
 
-    def __init__(self, scene, *, law=None, materials=None, out_dir=None, progress=None):
+    def __init__(self, scene, *, law=None, materials=None, out_dir=None, files=None, progress=None):
+        """``files``: the :class:`RunFiles` of ``out_dir`` that lists what the run writes there."""
         self.setup = make_setup(scene, law, materials)
         self.scene = scene
         self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.claim = files.claim if files is not None else (lambda name: self.out_dir / name)
         if progress is None:
             progress = progress_wanted()
         self.progress = progress
@@ -83,6 +88,7 @@ class Run:
             engine="sph",
             vtu=bool(out["vtu"]) and self.out_dir is not None,
             figures=bool(out["figures"]) and self.out_dir is not None,
+            claim=self.claim,
         )
         self.fields = set(out["fields"])
         self.p = None
@@ -349,7 +355,7 @@ class Run:
             "recorder": self.recorder.state(),
         }
         meta = {"nf": self.p.nf, "inputs": self.input_hashes(), "state": checkpoint.pack(state, arrays)}
-        checkpoint.write(self.out_dir / CHECKPOINT, meta, arrays)
+        checkpoint.write(self.claim(CHECKPOINT), meta, arrays)
 
     def dump_state(self, path):
         """The state at a blow-up, for diagnosis (finite arrays only; not an output product)."""
@@ -405,7 +411,6 @@ def _resume(run):
     out = run.out_dir
     if out is None:
         raise InputError("--resume needs the output folder of the run to continue")
-    remove_temporaries(out, out / FRAMES)
     if (out / CHECKPOINT).is_file():
         run.restore_checkpoint()
         return
@@ -437,12 +442,14 @@ def run_collapse(
     materials=None,
     out_dir=None,
     resume=False,
+    overwrite=False,
     keep_checkpoint=False,
     progress=None,
     final_state=None,
 ):
     """Run a collapse scene; write outputs to ``out_dir`` (if given); return the summary dict.
     ``resume``: continue from ``out_dir``'s checkpoint (from the start if the run stopped before its first);
+    ``overwrite``: remove the files an earlier run wrote into ``out_dir`` first (:class:`RunFiles`);
     ``keep_checkpoint``: leave the last checkpoint of a finished run (else it is removed);
     ``final_state``: a dict that receives :meth:`Run.final_particles` at the end (the Python API's particles).
 
@@ -451,9 +458,13 @@ def run_collapse(
     start = time.perf_counter()
     import numba
 
+    files = None
+    if resume and overwrite:
+        raise InputError("--resume continues a run, --overwrite replaces it: give one of them")
     if out_dir is not None:
-        out_dir = output_folder(out_dir)
-    run = Run(scene, law=law, materials=materials, out_dir=out_dir, progress=progress)
+        files = RunFiles.take(out_dir, "collapse", OUTPUTS, resume=resume, overwrite=overwrite)
+        out_dir = files.path
+    run = Run(scene, law=law, materials=materials, out_dir=out_dir, files=files, progress=progress)
     nx, nz = scene.lattice
     layers = scene.sph["depth_layers"] if scene.physics["dimension"] == 3 else 1
     numba.set_num_threads(thread_count(nx * nz * layers))
@@ -466,14 +477,12 @@ def run_collapse(
     except InstabilityError as exc:
         run.diagnosis = str(exc)
         if out_dir is not None and run.p is not None:
-            run.dump_state(Path(out_dir) / "instability_state.npz")
+            run.dump_state(run.claim(INSTABILITY_STATE))
         run.wall_time = time.perf_counter() - start
         if out_dir is not None and run.recorder.last is not None:
             run.finish()
         elif out_dir is not None:
-            from hybridgran.io.files import write_json
-
-            write_json(Path(out_dir) / "summary.json", run.summary())
+            write_json(run.claim("summary.json"), run.summary())
         raise
     run.wall_time = time.perf_counter() - start
     summary = run.finish()

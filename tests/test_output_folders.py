@@ -1,0 +1,93 @@
+"""Output folders of the SPH collapse: a run writes into a new folder or continues its own; a folder
+holding another run is refused unless --resume or --overwrite, and --overwrite removes only the
+files the earlier run listed as its own (hybridgran.io.runfiles)."""
+
+import json
+
+import pytest
+
+from hybridgran.cli import main
+from hybridgran.config.scene import load_scene
+from hybridgran.errors import InputError
+from hybridgran.io.files import read_json
+from hybridgran.io.runfiles import MANIFEST
+from hybridgran.sph.run import run_collapse
+
+TINY = {
+    "physics.dimension": 2,
+    "sph.spacing_m": 0.004,
+    "physics.side_wall_friction": False,
+    "sph.checkpoint_every": 2,
+    "output.figures": False,
+}
+
+
+def collapse(out, t_end, **kwargs):
+    return run_collapse(load_scene("one-sided", {**TINY, "sph.t_end_s": t_end}), out_dir=out, progress=False, **kwargs)
+
+
+def snapshot(folder):
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def earlier(tmp_path_factory):
+    """A finished run of 0.04 s and the bytes of its folder."""
+    out = tmp_path_factory.mktemp("earlier")
+    collapse(out, 0.04)
+    return out, snapshot(out)
+
+
+def test_a_folder_holding_an_earlier_run_is_refused_untouched(earlier):
+    out, before = earlier
+    with pytest.raises(InputError, match="earlier 'collapse' run: --resume continues it, --overwrite replaces it"):
+        collapse(out, 0.02)
+    assert snapshot(out) == before
+
+
+def test_overwrite_removes_only_the_earlier_runs_files(earlier, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    for name, data in earlier[1].items():
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_bytes(data)
+    (out / "notes.txt").write_text("mine")
+    (out / "frames" / "mine.txt").write_text("mine too")
+    old_frames = {p.name for p in (out / "frames").glob("*.vtu")}
+    with pytest.raises(InputError, match=r"holds frames/mine.txt that no 'collapse' run wrote there"):
+        collapse(out, 0.02, overwrite=True)  # a foreign file where the run writes: refused
+    (out / "frames" / "mine.txt").unlink()
+    s = collapse(out, 0.02, overwrite=True)
+    new_frames = {p.name for p in (out / "frames").glob("*.vtu")}
+    assert s["n_frames"] == len(new_frames) < len(old_frames)  # no stale frame of the longer run stays
+    assert (out / "notes.txt").read_text() == "mine"
+    manifest = read_json(out / MANIFEST)
+    assert manifest["command"] == "collapse" and "notes.txt" not in manifest["files"]
+    assert {f"frames/{name}" for name in new_frames} <= set(manifest["files"])
+
+
+def test_files_no_run_wrote_are_never_overwritten(tmp_path):
+    (tmp_path / "summary.json").write_text('{"mine": true}')
+    for flags in ({}, {"overwrite": True}, {"resume": True}):
+        with pytest.raises(InputError, match="holds summary.json that no 'collapse' run wrote there"):
+            collapse(tmp_path, 0.02, **flags)
+    assert json.loads((tmp_path / "summary.json").read_text()) == {"mine": True}
+
+
+def test_another_commands_folder_is_refused(tmp_path, capsys):
+    (tmp_path / MANIFEST).write_text(json.dumps({"command": "crosscheck", "files": ["summary.json"]}))
+    assert main(["collapse", "--scene", "one-sided", "--out", str(tmp_path), "--overwrite", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds the outputs of 'hybridgran crosscheck'" in err[0]
+
+
+def test_a_partial_run_is_not_reported_on(earlier, tmp_path):
+    from hybridgran.io.runfolder import load_run
+
+    out, before = earlier
+    summary = json.loads(before["summary.json"])
+    (tmp_path / "summary.json").write_text(json.dumps({**summary, "status": "partial"}))
+    (tmp_path / "profiles.csv").write_bytes(before["profiles.csv"])
+    with pytest.raises(InputError, match="has not finished"):
+        load_run(tmp_path)
+    assert load_run(out).summary["status"] == "ok"
