@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridgran.io import children
 from hybridgran.io.files import read_csv, read_json, write_json
 
 # the outputs a timing or memory measurement switches off
@@ -88,10 +89,9 @@ def run_child(argv, out_dir, timeout_s, threads=None, log_name="bench_case.log")
     log = out_dir / log_name
     start = time.perf_counter()
     with open(log, "w") as fh:
-        proc = subprocess.Popen(
-            argv, stdout=fh, stderr=subprocess.STDOUT, env=child_env(threads), start_new_session=True, text=True
-        )
-        rc = _wait_or_kill(proc, timeout_s)
+        proc = children.start(argv, stdout=fh, stderr=subprocess.STDOUT, env=child_env(threads), text=True)
+        with children.owned(proc):  # a bench stopped by Ctrl-C or SIGTERM leaves no case running
+            rc = _wait_or_kill(proc, timeout_s)
     wall = time.perf_counter() - start
     return rc, wall, log.read_text(errors="replace")
 

@@ -2,14 +2,19 @@
 (register its parser) and ``handler`` (run it)."""
 
 import argparse
+import signal
 import sys
 import warnings
 
 from hybridgran import __version__
 from hybridgran.cli import bench, calibrate, collapse, crosscheck, postprocess, report, run
 from hybridgran.errors import HybridgranError, HybridgranWarning, InputError
+from hybridgran.io.children import stop_signals
 
 COMMANDS = (run, calibrate, postprocess, collapse, crosscheck, report, bench)
+RESUMABLE = {  # what the one line of a stopped command adds
+    "collapse": "; --resume continues from its last checkpoint",
+}
 
 
 def build_parser():
@@ -41,14 +46,17 @@ def main(argv=None):
         parser.print_help()
         return 2
     try:
-        result = args.func(args)
+        with stop_signals():
+            result = args.func(args)
     except InputError as exc:
         print(f"hybridgran {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except HybridgranError as exc:
         print(f"hybridgran {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP as Stopped: engines and temporaries are gone
+        signum = getattr(exc, "signum", signal.SIGINT)
+        kept = RESUMABLE.get(args.command, "")
+        print(f"hybridgran {args.command}: stopped by {signal.Signals(signum).name}{kept}", file=sys.stderr)
+        return 128 + signum
     return int(result or 0)

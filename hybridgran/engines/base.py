@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from hybridgran.errors import EngineError
+from hybridgran.io import children
 
 
 class Engine:
@@ -71,13 +72,14 @@ def run_logged(cmd, workdir, log, progress=None, screen=None):
     """Run an engine command in ``workdir``, calling ``progress(step)`` from its log's thermo lines.
 
     Screen output goes to the file ``screen`` (or is discarded). Returns (exit code, stderr, wall s).
-    An exception raised by ``progress`` stops the engine and propagates.
+    Any exception here (one raised by ``progress``, Ctrl-C, SIGTERM) ends the engine's whole process
+    group (:mod:`hybridgran.io.children`) and propagates; the engine also dies with hybridgran.
     """
     env = dict(os.environ, OMP_NUM_THREADS="1")
     start = time.perf_counter()
     with open(screen or os.devnull, "w") as out:
-        proc = subprocess.Popen(cmd, cwd=workdir, env=env, stdout=out, stderr=subprocess.PIPE, text=True)
-        try:
+        proc = children.start(cmd, cwd=workdir, env=env, stdout=out, stderr=subprocess.PIPE, text=True)
+        with children.owned(proc):
             while True:
                 try:
                     proc.wait(timeout=0.5)  # returns as soon as the engine exits
@@ -88,10 +90,6 @@ def run_logged(cmd, workdir, log, progress=None, screen=None):
                     step = last_thermo_step(log)
                     if step is not None:
                         progress(step)
-        except BaseException:
-            proc.kill()
-            proc.wait()
-            raise
         wall = time.perf_counter() - start
         stderr = proc.stderr.read()
     return proc.returncode, stderr, wall

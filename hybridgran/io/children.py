@@ -1,0 +1,84 @@
+"""Child processes (a DEM engine, a bench case) that never outlive hybridgran.
+
+:func:`start` runs a command in its own process group (so the group, an MPI launcher's ranks
+included, can be ended as one) and, on Linux, asks the kernel to kill the child if hybridgran itself
+dies, even by SIGKILL (``PR_SET_PDEATHSIG``). :func:`stop` ends the group: SIGTERM, then SIGKILL
+after a grace time. :func:`owned` stops the group whenever the block it guards is left by an
+exception: an error, Ctrl-C or the SIGTERM that :func:`stop_signals` turns into an exception.
+"""
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+from contextlib import contextmanager
+
+GRACE_S = 2.0  # between SIGTERM and SIGKILL: time for an engine to close its files
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _die_with_parent():  # runs in the child between fork and exec
+    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL))
+
+
+def start(cmd, **popen_kwargs):
+    """``subprocess.Popen(cmd)`` in a new process group, killed with its parent on Linux."""
+    preexec = _die_with_parent if sys.platform.startswith("linux") else None
+    return subprocess.Popen(cmd, start_new_session=True, preexec_fn=preexec, **popen_kwargs)
+
+
+def stop(proc, grace_s=GRACE_S):
+    """End ``proc``'s process group (SIGTERM, then SIGKILL after ``grace_s``) and reap ``proc``."""
+    for sig, wait_s in ((signal.SIGTERM, grace_s), (signal.SIGKILL, None)):
+        try:
+            os.killpg(proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            if proc.poll() is None:
+                proc.send_signal(sig)
+        try:
+            proc.wait(timeout=wait_s)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)  # what is left of the group once its leader has exited
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+@contextmanager
+def owned(proc):
+    """Stop ``proc``'s group if the block raises (anything, KeyboardInterrupt included), then re-raise."""
+    try:
+        yield proc
+    except BaseException:
+        stop(proc)
+        raise
+
+
+class Stopped(KeyboardInterrupt):
+    """SIGTERM (or SIGHUP) received: raised like Ctrl-C's KeyboardInterrupt so that every cleanup runs."""
+
+    def __init__(self, signum):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_stopped(signum, frame):
+    raise Stopped(signum)
+
+
+@contextmanager
+def stop_signals(signums=(signal.SIGTERM, signal.SIGHUP)):
+    """While the block runs, ``signums`` raise :class:`Stopped` (in the main thread; elsewhere a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.signal(s, _raise_stopped) for s in signums}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)

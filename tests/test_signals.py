@@ -1,0 +1,97 @@
+"""SIGINT and SIGTERM end hybridgran's whole process tree with one line and a resumable state; an
+engine child never outlives hybridgran, not even a SIGKILL of it (hybridgran.io.children)."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+from test_checkpoint import ROOT, cli, finish, until_new_checkpoint
+
+from hybridgran.io.files import read_json
+from hybridgran.sph.run import CHECKPOINT
+
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
+
+
+def alive(pid):
+    """Whether process ``pid`` exists and is not a zombie (from /proc: psutil is not a dependency)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def gone(pids, within_s=5.0):
+    end = time.perf_counter() + within_s
+    while time.perf_counter() < end:
+        if not any(alive(p) for p in pids):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_stopped_collapse_prints_one_line_and_resumes(tmp_path, sig):
+    out = tmp_path / "run"
+    proc = cli(out)
+    until_new_checkpoint(proc, out)  # the first checkpoint: the collapse has begun
+    time.sleep(0.05)
+    assert proc.poll() is None
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig
+    lines = err.strip().splitlines()
+    assert lines == [f"hybridgran collapse: stopped by {sig.name}; --resume continues from its last checkpoint"]
+    assert (out / CHECKPOINT).is_file() and read_json(out / "summary.json")["status"] == "partial"
+    for folder in (out, out / "frames"):
+        assert not [p.name for p in folder.iterdir() if p.name.startswith(".")]  # no temporaries left
+    finish(cli(out, "--resume"))
+    assert read_json(out / "summary.json")["status"] == "ok"
+
+
+FAKE_ENGINE = """
+import subprocess, sys, time
+grandchild = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+with open(sys.argv[1], "w") as fh:
+    fh.write(f"{__import__('os').getpid()} {grandchild.pid}")
+time.sleep(120)
+"""
+
+WRAPPER = """
+import sys
+from hybridgran.engines.base import run_logged
+from hybridgran.io.children import stop_signals
+with stop_signals():
+    run_logged([sys.executable, sys.argv[1], sys.argv[2]], sys.argv[3], "log.lammps")
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
+def test_no_engine_process_outlives_hybridgran(tmp_path, sig):
+    """An engine (a stand-in that starts a child of its own, as mpirun starts ranks) under run_logged:
+    SIGTERM or SIGINT to hybridgran end the engine's process group; a SIGKILL of hybridgran takes the
+    engine with it (the kernel's parent-death signal)."""
+    engine, pidfile = tmp_path / "engine.py", tmp_path / "pids"
+    engine.write_text(textwrap.dedent(FAKE_ENGINE))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WRAPPER, str(engine), str(pidfile), str(tmp_path)], env=ENV, stderr=subprocess.PIPE
+    )
+    end = time.perf_counter() + 60
+    while not (pidfile.is_file() and len(pidfile.read_text().split()) == 2) and time.perf_counter() < end:
+        time.sleep(0.05)
+    engine_pid, grandchild = map(int, pidfile.read_text().split())
+    assert alive(engine_pid) and alive(grandchild)
+    proc.send_signal(sig)
+    proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert gone([engine_pid])
+    if sig != signal.SIGKILL:
+        assert gone([grandchild])
+    elif alive(grandchild):  # a SIGKILL leaves hybridgran no moment to end the group: the engine's own child
+        os.kill(grandchild, signal.SIGKILL)  # is the engine's to end (mpirun's proxies end their ranks)
