@@ -9,7 +9,6 @@ repr, which reads back to the same double, so a restored state is bit-identical.
 
 import hashlib
 import json
-import zipfile
 
 import numpy as np
 
@@ -79,7 +78,7 @@ def read(path):
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: data[name] for name in data.files}
         head = json.loads(arrays.pop("meta").tobytes().decode())
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+    except Exception as exc:  # noqa: BLE001 - zipfile, zlib and numpy raise many types for a damaged file
         raise InputError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
     if not isinstance(head, dict) or head.get("format") != FORMAT:
         raise InputError(f"{path}: not a hybridgran checkpoint")
