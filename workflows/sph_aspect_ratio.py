@@ -103,7 +103,8 @@ def run_one(a, series, spacing, t_end, out_dir, role="sweep", law=None, extra=No
 
     over = scene_overrides(a, series, spacing, t_end, extra)
     run_dir = Path(out_dir) / "runs" / f"{series}_a{a:g}_{1e3 * spacing:.3g}mm"
-    s = run_collapse(load_scene("one-sided", over), law=law, out_dir=run_dir, progress=False)
+    # a sweep run again re-makes its runs (removing only their own files: hybridgran.io.runfiles)
+    s = run_collapse(load_scene("one-sided", over), law=law, out_dir=run_dir, overwrite=True, progress=False)
     row = {
         "series": series,
         "role": role,

@@ -125,7 +125,7 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override")
     args = ap.parse_args(argv)
     scene = load_scene("one-sided", args.set)
-    summary = run_collapse(scene, out_dir=args.out, progress=None)
+    summary = run_collapse(scene, out_dir=args.out, overwrite=True, progress=None)  # re-made when run again
     energy = read_csv(args.out / "energy.csv")
     rows = targets(summary, energy)
     write_outputs(args.out, summary, energy, rows)
