@@ -330,7 +330,14 @@ def collapse(
 
 
 def crosscheck(
-    engine="lammps", scene="one-sided", preset="quick", overrides=None, out="crosscheck", materials=None, ranks=1
+    engine="lammps",
+    scene="one-sided",
+    preset="quick",
+    overrides=None,
+    out="crosscheck",
+    materials=None,
+    ranks=1,
+    overwrite=False,
 ):
     """Run the same collapse directly in DEM (``hybridgran crosscheck``), written in the SPH run's formats.
 
@@ -343,6 +350,8 @@ def crosscheck(
     out : output folder (summary.json, profiles.csv, VTU frames, figures; the engine's files in out/dem).
     materials : materials TOML path, a Materials, or None for the packaged glass beads.
     ranks : MPI ranks of the engine run.
+    overwrite : replace an earlier cross-check in ``out`` (its own files only; without it such a folder
+        is refused).
 
     Returns
     -------
@@ -360,6 +369,7 @@ def crosscheck(
         out,
         materials=_materials_arg(materials),
         nprocs=_count_arg("ranks", ranks),
+        overwrite=bool(overwrite),
     )
     return CollapseResult.read(out)
 

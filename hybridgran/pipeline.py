@@ -34,7 +34,7 @@ def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     print(f"      {out_dir / 'sph'} ({time.perf_counter() - t:.0f} s)")
 
     t = _stage(3, f"DEM cross-check ({engine}, quick preset)")
-    run_crosscheck(engine, scene, "quick", {}, out_dir / engine)
+    run_crosscheck(engine, scene, "quick", {}, out_dir / engine, overwrite=True)
     print(f"      {out_dir / engine} ({time.perf_counter() - t:.0f} s)")
 
     _stage(4, "comparison report")

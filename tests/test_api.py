@@ -151,7 +151,7 @@ def test_crosscheck_and_calibrate_pass_their_arguments_and_read_the_folder(runs,
     cli = runs[0]
     calls = []
 
-    def fake_crosscheck(engine, scene, preset, overrides, out_dir, materials=None, nprocs=1):
+    def fake_crosscheck(engine, scene, preset, overrides, out_dir, materials=None, nprocs=1, overwrite=False):
         calls.append((engine, scene, preset, overrides, nprocs))
         shutil.copytree(cli, out_dir)
 

@@ -91,3 +91,23 @@ def test_a_partial_run_is_not_reported_on(earlier, tmp_path):
     with pytest.raises(InputError, match="has not finished"):
         load_run(tmp_path)
     assert load_run(out).summary["status"] == "ok"
+
+
+@pytest.mark.lammps
+def test_a_crosscheck_refuses_an_earlier_run_or_foreign_files_before_the_engine_starts(tmp_path):
+    """The refusal comes before any engine work; nothing in the folder changes (an earlier version
+    deleted summary.json before it started)."""
+    from hybridgran.dem.collapse import run_crosscheck
+
+    earlier, foreign = tmp_path / "earlier", tmp_path / "foreign"
+    for folder in (earlier, foreign):
+        (folder / "dem").mkdir(parents=True)
+        (folder / "summary.json").write_text("{}")
+        (folder / "dem" / "log.lammps").write_text("")
+    (earlier / MANIFEST).write_text(json.dumps({"command": "crosscheck", "files": ["summary.json", "dem"]}))
+    before = {folder: snapshot(folder) for folder in (earlier, foreign)}
+    with pytest.raises(InputError, match="earlier 'crosscheck' run: --overwrite replaces it"):
+        run_crosscheck("lammps", "one-sided", "quick", {"output.vtu": False}, earlier)
+    with pytest.raises(InputError, match="holds summary.json, dem/log.lammps that no 'crosscheck' run wrote"):
+        run_crosscheck("lammps", "one-sided", "quick", {"output.vtu": False}, foreign, overwrite=True)
+    assert {folder: snapshot(folder) for folder in (earlier, foreign)} == before

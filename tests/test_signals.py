@@ -95,3 +95,42 @@ def test_no_engine_process_outlives_hybridgran(tmp_path, sig):
         assert gone([grandchild])
     elif alive(grandchild):  # a SIGKILL leaves hybridgran no moment to end the group: the engine's own child
         os.kill(grandchild, signal.SIGKILL)  # is the engine's to end (mpirun's proxies end their ranks)
+
+
+def descendants(pid):
+    """PIDs of the processes below ``pid`` (from /proc), with their command names."""
+    parent, name = {}, {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:
+            continue
+        head, tail = text.rsplit(")", 1)
+        child = int(stat.parent.name)
+        parent[child], name[child] = int(tail.split()[1]), head.split("(", 1)[1]
+    found, frontier = {}, [pid]
+    while frontier:
+        p = frontier.pop()
+        for child, ppid in parent.items():
+            if ppid == p and child not in found:
+                found[child] = name[child]
+                frontier.append(child)
+    return found
+
+
+@pytest.mark.lammps
+def test_sigterm_to_a_crosscheck_ends_its_lammps(tmp_path):
+    """The real engine: once an lmp process runs under hybridgran, SIGTERM leaves none (about 4 s)."""
+    cmd = [sys.executable, "-m", "hybridgran", "crosscheck", "--engine", "lammps", "--scene", "one-sided"]
+    proc = subprocess.Popen([*cmd, "--out", str(tmp_path)], env=ENV, stderr=subprocess.PIPE, text=True)
+    end, engine = time.perf_counter() + 120, {}
+    while not engine and proc.poll() is None and time.perf_counter() < end:
+        engine = {p: n for p, n in descendants(proc.pid).items() if n.startswith("lmp")}
+        time.sleep(0.1)
+    assert engine, "no lmp process started"
+    time.sleep(1.0)  # the engine is settling the bed
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert err.strip().splitlines()[-1] == "hybridgran crosscheck: stopped by SIGTERM"
+    assert gone(list(engine))

@@ -49,7 +49,7 @@ def run_all(out, scenes, engines, *, preset="full", overrides=None, nprocs=1, sp
     for scene in scenes:
         for engine in engines:
             run_dir = out / f"{engine}_{scene}"
-            s = run_crosscheck(engine, scene, preset, overrides, run_dir, nprocs=nprocs)
+            s = run_crosscheck(engine, scene, preset, overrides, run_dir, nprocs=nprocs, overwrite=True)
             rows.append({"engine": engine, "scene": scene, **{k: s[k] for k in KEYS}})
             dirs.append(run_dir)
             log(

@@ -57,7 +57,7 @@ def run_convergence(
     for d in sorted(diameters, reverse=True):
         run_dir = out / f"d_{d * 1e3:g}mm"
         sets = {**(overrides or {}), "dem.grain_diameter_m": d}
-        s = run_crosscheck(engine, scene, preset, sets, run_dir, nprocs=nprocs)
+        s = run_crosscheck(engine, scene, preset, sets, run_dir, nprocs=nprocs, overwrite=True)
         x, h = final_profile(run_dir)
         rows.append(
             {

@@ -110,6 +110,7 @@ def _crosscheck_run(scene, settings, preset, out_dir, timeout_s):
         *settings_args(settings),
         "--out",
         str(out_dir),
+        "--overwrite",
     ]
     cpu0 = _children_cpu_s()
     rc, wall, text = run_child(argv, out_dir, timeout_s)

@@ -180,6 +180,7 @@ def run_collapse_case(
             *settings_args(settings),
             "--out",
             out_dir,
+            "--overwrite",
         )
     argv += list(extra_args)
     command = [str(a) for a in argv[1:]] + [f"threads={threads}"]  # not the interpreter's path

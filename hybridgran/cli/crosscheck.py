@@ -24,17 +24,20 @@ def _progress_printer(engine, stream=sys.stderr):
 
 
 def handler(args):
-    summary = collapse.run_crosscheck(
-        args.engine,
-        args.scene,
-        args.preset,
-        args.set or None,
-        args.out,
-        materials=args.materials,
-        nprocs=args.np,
-        progress=_progress_printer(args.engine),
-    )
-    print(file=sys.stderr)
+    try:
+        summary = collapse.run_crosscheck(
+            args.engine,
+            args.scene,
+            args.preset,
+            args.set or None,
+            args.out,
+            materials=args.materials,
+            nprocs=args.np,
+            progress=_progress_printer(args.engine),
+            overwrite=args.overwrite,
+        )
+    finally:
+        print(file=sys.stderr)  # ends the progress line, before any message
     keys = (
         "engine",
         "grain_diameter_m",
@@ -69,5 +72,10 @@ def add_cli(subparsers):
     p.add_argument("--materials", default=None, help="materials TOML (default: glass beads)")
     p.add_argument("--np", type=int, default=1, help="MPI ranks (LAMMPS: the wheel's mpich; LIGGGHTS: OpenMPI)")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier cross-check in OUT: remove the files it wrote (and only those) first",
+    )
     p.set_defaults(func=handler)
     return p

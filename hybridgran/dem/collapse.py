@@ -39,7 +39,7 @@ import numpy as np
 from hybridgran import __version__, engines
 from hybridgran.column import geometry
 from hybridgran.column.geometry import CollapseGeometry
-from hybridgran.column.output import PACKING_RANGE, CollapseRecorder
+from hybridgran.column.output import PACKING_RANGE, PRODUCTS, CollapseRecorder
 from hybridgran.config.materials import Materials, load_materials
 from hybridgran.config.scene import Scene, load_scene
 from hybridgran.dem.packing import (
@@ -53,7 +53,7 @@ from hybridgran.dem.packing import (
 from hybridgran.errors import EngineError, InputError
 from hybridgran.io.dumps import iter_frames
 from hybridgran.io.figures import pyplot
-from hybridgran.io.files import output_folder
+from hybridgran.io.runfiles import RunFiles
 
 QUICK_GRAIN_DIAMETER_M = 1.5e-3
 QUICK_SCALE = 0.5  # quick: the scene's column and floor at half size, same depth
@@ -75,6 +75,9 @@ DEM_DEFAULTS = {
     "liggghts_rolling": "epsd2",
 }
 MAX_GRAINS = 2_000_000
+ENGINE_FOLDER = "dem"  # the engine's own files: deck log, dumps, status lines
+GRID_FILE, GRID_FIGURE = "packing_grid.npz", "packing_grid.png"
+OUTPUTS = (*PRODUCTS, GRID_FILE, GRID_FIGURE, ENGINE_FOLDER)  # what a cross-check writes into its folder
 ASSUMED_PACKING = 0.55  # only to size the run before it starts (the deck's phi_settled)
 
 
@@ -209,10 +212,13 @@ def run_crosscheck(
     materials=None,
     nprocs=1,
     progress=None,
+    overwrite=False,
 ):
     """Run the DEM collapse of ``scene`` in ``engine`` ('lammps' or 'liggghts') and write the shared
     collapse outputs (summary.json, profiles.csv, VTU series, figures, packing_grid.npz) to
     ``out_dir``; the engine's dumps and log stay in ``out_dir/dem``. Returns the summary dict.
+    A folder holding an earlier cross-check is refused unless ``overwrite`` (which removes that run's
+    files, and only those, first: :class:`~hybridgran.io.runfiles.RunFiles`).
 
     scene: built-in name, TOML path or :class:`~hybridgran.config.scene.Scene`; preset: 'quick' | 'full';
     overrides: ``{'section.key': value}`` or ``['section.key=value', ...]`` on top of the preset;
@@ -227,13 +233,12 @@ def run_crosscheck(
     check_buildable(scene, materials)
     dem_engine.require()
     deck = engines.deck_path(dem_engine.deck_name)
-    out_dir = output_folder(out_dir)
-    run_dir = out_dir / "dem"
-    for old in [*run_dir.glob("dump.*.txt"), out_dir / "summary.json"]:
-        old.unlink(missing_ok=True)  # no summary.json in out_dir until this run has finished
+    files = RunFiles.take(out_dir, "crosscheck", OUTPUTS, overwrite=overwrite)
+    out_dir = files.path
+    run_dir = files.claim(ENGINE_FOLDER)
     variables = deck_variables(scene, materials, engine)
     dt = float(variables["dt"])
-    outputs = CollapseOutputs(out_dir, run_dir, scene, materials, engine, dt)
+    outputs = CollapseOutputs(out_dir, run_dir, scene, materials, engine, dt, claim=files.claim)
 
     def engine_progress(step):
         outputs.poll()
@@ -293,8 +298,10 @@ class CollapseOutputs:
     frame; with one engine rank this runs on another core, beside the engine), :meth:`finish` the
     rest, the final state, the figures and summary.json."""
 
-    def __init__(self, out_dir, run_dir, scene, materials, engine, dt):
+    def __init__(self, out_dir, run_dir, scene, materials, engine, dt, claim=None):
+        """``claim(name)``: the path of the output ``name``, listed first as the run's own (RunFiles.claim)."""
         self.out_dir, self.run_dir = Path(out_dir), Path(run_dir)
+        self.claim = claim or (lambda name: self.out_dir / name)
         self.scene, self.materials, self.engine, self.dt = scene, materials, engine, dt
         self.d = dem_settings(scene)["grain_diameter_m"]
         self.recorder = None
@@ -326,7 +333,12 @@ class CollapseOutputs:
         self.geometry = CollapseGeometry.for_box(self.scene.removed_walls, self.scene.width_m, h0, self.d)
         output = self.scene.output
         self.recorder = CollapseRecorder(
-            self.out_dir, self.geometry, engine=self.engine, vtu=output["vtu"], figures=output["figures"]
+            self.out_dir,
+            self.geometry,
+            engine=self.engine,
+            vtu=output["vtu"],
+            figures=output["figures"],
+            claim=self.claim,
         )
         self.cell, self.kernel = GRID_CELL_DIAMETERS * self.d, GRID_KERNEL_DIAMETERS * self.d
         self.z_max = float(np.max(self.settled["z"] + self.settled["radius"])) + 4.0 * self.kernel
@@ -404,15 +416,16 @@ class CollapseOutputs:
                 "numpy": np.__version__,
             },
             "packing_grid": {
-                "file": "packing_grid.npz",
+                "file": GRID_FILE,
                 "cell_m": self.cell,
                 "kernel_sigma_m": self.kernel,
                 "colour_range": list(PACKING_RANGE),
             },
             "dumps": "dem/dump.collapse.<step>.txt (t = step * dt_s), dem/dump.settled.txt, dem/dump.final.txt",
         }
-        pick = write_grids(self.out_dir, recorder, self.grids, self.xc, self.zc)
+        pick = write_grids(self.claim(GRID_FILE), recorder, self.grids, self.xc, self.zc)
         jobs = []
         if scene.output["figures"]:
-            jobs.append(lambda: plot_grids(self.out_dir, self.grids, pick, self.xc, self.zc, summary))
+            figure = self.claim(GRID_FIGURE)  # here: render may draw it in a forked worker
+            jobs.append(lambda: plot_grids(figure, self.grids, pick, self.xc, self.zc, summary))
         return recorder.finish(summary, extra_figures=jobs)

@@ -3,7 +3,6 @@
 packing_grid.npz and packing_grid.png."""
 
 import functools
-from pathlib import Path
 
 import numpy as np
 
@@ -53,21 +52,21 @@ def sample_grid(xc, zc, phi, x, z):
     return phi[ix, iz]
 
 
-def write_grids(out_dir, recorder, grids, xc, zc):
-    """packing_grid.npz: the coarse-grained maps at the map times and the last; returns their times."""
+def write_grids(path, recorder, grids, xc, zc):
+    """packing_grid.npz (at ``path``): the coarse-grained maps at the map times and the last; returns their times."""
     times = sorted(grids)
     pick = sorted(
         {min(times, key=lambda t: abs(t - m)) for m in recorder.map_times_s if m <= times[-1] * 1.5} | {times[-1]}
     )
     arrays = {"x_m": xc, "z_m": zc, "times_s": np.array(pick)}
     arrays.update({f"phi_{i}": grids[t] for i, t in enumerate(pick)})
-    with atomic_path(Path(out_dir) / "packing_grid.npz") as tmp, open(tmp, "wb") as fh:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(fh, **arrays)
     return pick
 
 
-def plot_grids(out_dir, grids, pick, xc, zc, summary):
-    """packing_grid.png: the maps of packing_grid.npz; returns its path."""
+def plot_grids(path, grids, pick, xc, zc, summary):
+    """packing_grid.png (at ``path``): the maps of packing_grid.npz; returns its path."""
     fig, axes, cax = stacked_panels(len(pick), (xc[-1] - xc[0]) / max(zc[-1], 1e-12))
     for ax, t in zip(axes, pick):
         im = ax.imshow(
@@ -88,4 +87,4 @@ def plot_grids(out_dir, grids, pick, xc, zc, summary):
         ax.set_ylim(0, zc[-1])
     axes[-1].set_xlabel("x (m)")
     fig.colorbar(im, cax=cax, label="packing fraction (coarse-grained)")
-    return save_png(fig, Path(out_dir) / "packing_grid.png", dpi=120)
+    return save_png(fig, path, dpi=120)

@@ -3,12 +3,14 @@ outputs with another's, nor deletes or overwrites a file it did not write.
 
 The folder's manifest :data:`MANIFEST` names the command that owns the folder and lists every file
 the run claimed, each before it was first written (a kill between the two leaves a listed file that
-does not exist, never an unlisted one). A folder is taken when it holds none of the command's
+does not exist, never an unlisted one); a listed folder (a DEM engine's own) is the run's with all
+it holds. A folder is taken when it holds none of the command's
 products; a folder holding an earlier run of the same command only with ``resume`` (continue it) or
 ``overwrite`` (remove its listed files first); any product the manifest does not list is refused.
 """
 
 import json
+import shutil
 from pathlib import Path
 
 from hybridgran.errors import InputError
@@ -27,9 +29,10 @@ class RunFiles:
         self._write()
 
     @classmethod
-    def take(cls, path, command, products, *, resume=False, overwrite=False, what="--out"):
+    def take(cls, path, command, products, *, resume=None, overwrite=False, what="--out"):
         """The folder ``path`` for a run of ``command`` (e.g. 'collapse') that writes ``products`` (file and
-        folder names directly in it); InputError (one line) if it holds another run or foreign files."""
+        folder names directly in it); InputError (one line) if it holds another run or foreign files.
+        ``resume``: True to continue the run there, None for a command that cannot."""
         path = output_folder(path, what)
         manifest = _read_manifest(path)
         if manifest is not None and manifest["command"] != command:
@@ -51,14 +54,16 @@ class RunFiles:
                 f"'{command}' run wrote there: choose another {what} (--overwrite removes only a run's own files)"
             )
         if _existing(path, files) and not (resume or overwrite):
+            continues = "" if resume is None else "--resume continues it, "
             raise InputError(
-                f"{path}: holds an earlier '{command}' run: --resume continues it, --overwrite replaces it, "
+                f"{path}: holds an earlier '{command}' run: {continues}--overwrite replaces it, "
                 f"or choose another {what}"
             )
         return cls(path, command, files)
 
     def claim(self, name):
-        """``path / name``, listed in the manifest before the caller writes it."""
+        """``path / name``, listed in the manifest before the caller writes it (a file, or a folder
+        the run then owns with everything in it)."""
         name = Path(name).as_posix()
         if name not in self.files:
             self.files.add(name)
@@ -90,15 +95,18 @@ def _inside(path, name):
 
 
 def _existing(path, files):
-    return {name for name in files if (target := _inside(path, name)) is not None and target.is_file()}
+    return {name for name in files if (target := _inside(path, name)) is not None and target.exists()}
 
 
 def _remove(path, files):
-    """Delete the listed files, then the folders they leave empty."""
+    """Delete the listed files and folders, then the folders they leave empty."""
     folders = set()
     for name in _existing(path, files):
         target = _inside(path, name)
-        target.unlink()
+        if target.is_dir():
+            shutil.rmtree(target)
+        else:
+            target.unlink()
         folders.update(p for p in target.parents if p != path.resolve() and p.is_relative_to(path.resolve()))
     for folder in sorted(folders, key=lambda p: len(p.parts), reverse=True):
         if folder.is_dir() and not any(folder.iterdir()):
@@ -115,4 +123,5 @@ def _foreign(path, products, files):
             found += [p.relative_to(path).as_posix() for p in sorted(target.rglob("*")) if not p.is_dir()]
         elif target.exists():
             found.append(name)
-    return [name for name in found if name not in files and not Path(name).name.startswith(".")]
+    owned = [name for name in found if name in files or any(p.as_posix() in files for p in Path(name).parents)]
+    return [name for name in found if name not in owned and not Path(name).name.startswith(".")]

@@ -462,7 +462,7 @@ def run_collapse(
     if resume and overwrite:
         raise InputError("--resume continues a run, --overwrite replaces it: give one of them")
     if out_dir is not None:
-        files = RunFiles.take(out_dir, "collapse", OUTPUTS, resume=resume, overwrite=overwrite)
+        files = RunFiles.take(out_dir, "collapse", OUTPUTS, resume=bool(resume), overwrite=overwrite)
         out_dir = files.path
     run = Run(scene, law=law, materials=materials, out_dir=out_dir, files=files, progress=progress)
     nx, nz = scene.lattice
