@@ -111,3 +111,17 @@ def test_a_crosscheck_refuses_an_earlier_run_or_foreign_files_before_the_engine_
     with pytest.raises(InputError, match="holds summary.json, dem/log.lammps that no 'crosscheck' run wrote"):
         run_crosscheck("lammps", "one-sided", "quick", {"output.vtu": False}, foreign, overwrite=True)
     assert {folder: snapshot(folder) for folder in (earlier, foreign)} == before
+
+
+def test_a_report_replaces_its_own_earlier_report_but_never_writes_into_a_run(earlier, tmp_path):
+    from hybridgran.reporting.html import build_report
+
+    run, before = earlier
+    with pytest.raises(InputError, match="holds the outputs of 'hybridgran collapse', not of 'report'"):
+        build_report([run], run)
+    assert snapshot(run) == before
+    out = tmp_path / "report"
+    build_report([run], out)
+    (out / "notes.txt").write_text("mine")
+    build_report([run], out)  # a report made again replaces its own files only
+    assert (out / "report.html").is_file() and (out / "notes.txt").read_text() == "mine"

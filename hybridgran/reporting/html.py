@@ -34,7 +34,8 @@ from hybridgran.column.experiments import (
     PAPER_ANGLE_SOURCE,
 )
 from hybridgran.errors import InputError
-from hybridgran.io.files import atomic_path, output_folder, write_json
+from hybridgran.io.files import atomic_path, write_json
+from hybridgran.io.runfiles import RunFiles
 from hybridgran.io.runfolder import SUMMARY_SCHEMA, CollapseRun, is_png, load_run
 from hybridgran.reporting.compare import (
     common_profile_times,
@@ -85,6 +86,7 @@ def _flatten(d, prefix=""):
     return out
 
 
+REPORT_FILES = ("profiles.png", "scalings.png", "report.json", "report.html")  # what a report writes
 _DEPOSIT_HEADER = (
     "run",
     "sides",
@@ -261,22 +263,23 @@ def render_html(runs, panels, differences, comparisons, warnings, figures):
 
 
 def build_report(run_dirs, out_dir):
-    """Read every run directory, write the figures, report.json and report.html; return report.html's path."""
+    """Read every run directory, write the figures, report.json and report.html; return report.html's path.
+    ``out_dir`` may hold an earlier report (replaced), not a run's outputs or files no report wrote."""
     run_dirs = [Path(d) for d in run_dirs]
     if not run_dirs:
         raise InputError("report needs at least one run directory")
-    out_dir = output_folder(out_dir)
+    files = RunFiles.take(out_dir, "report", REPORT_FILES, overwrite=True)
     runs = _unique_labels([load_run(d) for d in run_dirs])
     panels = common_profile_times(runs)
     differences = pairwise_differences(runs)
     comparisons = [experiment_comparison(r) for r in runs]
     warnings = report_warnings(runs)
     figures = {
-        "profiles": plot_profiles(runs, panels, out_dir / "profiles.png"),
-        "scalings": plot_scalings(runs, comparisons, out_dir / "scalings.png"),
+        "profiles": plot_profiles(runs, panels, files.claim("profiles.png")),
+        "scalings": plot_scalings(runs, comparisons, files.claim("scalings.png")),
     }
     write_json(
-        out_dir / "report.json",
+        files.claim("report.json"),
         {
             "runs": [{"label": r.label, "path": str(r.path), "engine": r.engine} for r in runs],
             "profile_panels": [{"title": t, "times_s": ts} for t, ts in panels],
@@ -286,7 +289,7 @@ def build_report(run_dirs, out_dir):
             "paper_angle_of_repose_deg": PAPER_ANGLE_OF_REPOSE_DEG,
         },
     )
-    path = out_dir / "report.html"
+    path = files.claim("report.html")
     with atomic_path(path) as tmp:
         tmp.write_text(render_html(runs, panels, differences, comparisons, warnings, figures), encoding="utf-8")
     return path
