@@ -134,3 +134,11 @@ def test_sigterm_to_a_crosscheck_ends_its_lammps(tmp_path):
     assert proc.returncode == 128 + signal.SIGTERM
     assert err.strip().splitlines()[-1] == "hybridgran crosscheck: stopped by SIGTERM"
     assert gone(list(engine))
+
+
+def test_a_finished_run_with_figures_prints_no_traceback(tmp_path):
+    """The figure workers are forked with hybridgran's SIGTERM handler; their pool ends them by SIGTERM,
+    which must end them as by default, not raise in them."""
+    proc = cli(tmp_path / "run", "--set", "output.figures=true")
+    _, err = finish(proc)
+    assert "Traceback" not in err and (tmp_path / "run" / "packing_maps.png").is_file()

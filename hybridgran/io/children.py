@@ -66,17 +66,23 @@ class Stopped(KeyboardInterrupt):
         self.signum = signum
 
 
-def _raise_stopped(signum, frame):
-    raise Stopped(signum)
-
-
 @contextmanager
 def stop_signals(signums=(signal.SIGTERM, signal.SIGHUP)):
-    """While the block runs, ``signums`` raise :class:`Stopped` (in the main thread; elsewhere a no-op)."""
+    """While the block runs, ``signums`` raise :class:`Stopped` (in the main thread; elsewhere a no-op).
+    A forked child (a figure worker, which its pool ends by SIGTERM) dies of the signal as by default."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = {s: signal.signal(s, _raise_stopped) for s in signums}
+    owner = os.getpid()
+
+    def raise_stopped(signum, frame):
+        if os.getpid() != owner:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise Stopped(signum)
+
+    previous = {s: signal.signal(s, raise_stopped) for s in signums}
     try:
         yield
     finally:
