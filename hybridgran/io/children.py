@@ -17,15 +17,17 @@ from contextlib import contextmanager
 
 GRACE_S = 2.0  # between SIGTERM and SIGKILL: time for an engine to close its files
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
+# resolved here, in the parent: the child between fork and exec then only calls it (no dlopen there)
+_PRCTL = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
 
 
 def _die_with_parent():  # runs in the child between fork and exec
-    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL))
+    _PRCTL(_PR_SET_PDEATHSIG, int(signal.SIGKILL))
 
 
 def start(cmd, **popen_kwargs):
     """``subprocess.Popen(cmd)`` in a new process group, killed with its parent on Linux."""
-    preexec = _die_with_parent if sys.platform.startswith("linux") else None
+    preexec = _die_with_parent if _PRCTL is not None else None
     return subprocess.Popen(cmd, start_new_session=True, preexec_fn=preexec, **popen_kwargs)
 
 
