@@ -162,3 +162,26 @@ def test_a_damaged_edited_or_foreign_checkpoint_is_refused(kept, tmp_path):
     other = load_scene("one-sided", {**SMALL, "sph.t_end_s": 0.02, "physics.initial_packing": 0.58})
     with pytest.raises(InputError, match="different scene"):
         resume(other, out, data)
+
+
+def test_a_3d_run_continued_from_a_mid_run_checkpoint_is_bit_identical(tmp_path, monkeypatch):
+    """The channel's depth resolved (mirror planes, the 3-D kernels), every thread Numba has: a run
+    stopped at 0.04 s with its checkpoint kept and resumed to 0.08 s ends as the run never stopped."""
+    monkeypatch.setenv("HYBRIDGRAN_THREADS", "2")
+    bed = {
+        **SMALL,
+        "physics.dimension": 3,
+        "sph.spacing_m": 0.0015,
+        "sph.depth_layers": 3,
+        "column.width_m": 0.024,
+        "column.height_m": 0.018,
+    }
+    whole, resumed, final_whole, final_resumed = tmp_path / "whole", tmp_path / "resumed", {}, {}
+    run_collapse(load_scene("one-sided", {**bed, "sph.t_end_s": 0.08}), out_dir=whole, final_state=final_whole)
+    run_collapse(load_scene("one-sided", {**bed, "sph.t_end_s": 0.04}), out_dir=resumed, keep_checkpoint=True)
+    scene = load_scene("one-sided", {**bed, "sph.t_end_s": 0.08})
+    run_collapse(scene, out_dir=resumed, resume=True, final_state=final_resumed)
+    for name in SAME_BYTES:
+        assert filecmp.cmp(whole / name, resumed / name, shallow=False), name
+    for key in ("positions", "velocities", "packing_fraction"):
+        np.testing.assert_array_equal(final_whole[key], final_resumed[key])
