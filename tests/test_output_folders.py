@@ -125,3 +125,23 @@ def test_a_report_replaces_its_own_earlier_report_but_never_writes_into_a_run(ea
     (out / "notes.txt").write_text("mine")
     build_report([run], out)  # a report made again replaces its own files only
     assert (out / "report.html").is_file() and (out / "notes.txt").read_text() == "mine"
+
+
+def test_a_run_folder_from_before_manifests_counts_as_that_runs(earlier, tmp_path):
+    """Written by an earlier version (summary.json of engine sph, no manifest): refused as an earlier
+    run, replaced with --overwrite; a report folder of that age is made again."""
+    from hybridgran.reporting.html import build_report
+
+    out = tmp_path / "old"
+    for name, data in earlier[1].items():
+        if name != MANIFEST:
+            (out / name).parent.mkdir(parents=True, exist_ok=True)
+            (out / name).write_bytes(data)
+    with pytest.raises(InputError, match="holds an earlier 'collapse' run"):
+        collapse(out, 0.02)
+    assert collapse(out, 0.02, overwrite=True)["status"] == "ok"
+    report = tmp_path / "report"
+    build_report([earlier[0]], report)
+    (report / MANIFEST).unlink()
+    build_report([earlier[0]], report)
+    assert (report / "report.html").is_file()

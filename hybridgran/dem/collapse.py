@@ -53,7 +53,7 @@ from hybridgran.dem.packing import (
 from hybridgran.errors import EngineError, InputError
 from hybridgran.io.dumps import iter_frames
 from hybridgran.io.figures import pyplot
-from hybridgran.io.runfiles import RunFiles
+from hybridgran.io.runfiles import RunFiles, summary_of
 
 QUICK_GRAIN_DIAMETER_M = 1.5e-3
 QUICK_SCALE = 0.5  # quick: the scene's column and floor at half size, same depth
@@ -233,7 +233,7 @@ def run_crosscheck(
     check_buildable(scene, materials)
     dem_engine.require()
     deck = engines.deck_path(dem_engine.deck_name)
-    files = RunFiles.take(out_dir, "crosscheck", OUTPUTS, overwrite=overwrite)
+    files = RunFiles.take(out_dir, "crosscheck", OUTPUTS, overwrite=overwrite, legacy=summary_of(*engines.ENGINES))
     out_dir = files.path
     run_dir = files.claim(ENGINE_FOLDER)
     variables = deck_variables(scene, materials, engine)

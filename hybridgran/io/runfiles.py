@@ -29,10 +29,12 @@ class RunFiles:
         self._write()
 
     @classmethod
-    def take(cls, path, command, products, *, resume=None, overwrite=False, what="--out"):
+    def take(cls, path, command, products, *, resume=None, overwrite=False, legacy=None, what="--out"):
         """The folder ``path`` for a run of ``command`` (e.g. 'collapse') that writes ``products`` (file and
         folder names directly in it); InputError (one line) if it holds another run or foreign files.
-        ``resume``: True to continue the run there, None for a command that cannot."""
+        ``resume``: True to continue the run there, None for a command that cannot. ``legacy(path)``: whether
+        a folder without a manifest holds a run of ``command`` from before manifests (its summary.json says
+        so); its products then count as that run's."""
         path = output_folder(path, what)
         manifest = _read_manifest(path)
         if manifest is not None and manifest["command"] != command:
@@ -40,6 +42,8 @@ class RunFiles:
                 f"{path}: holds the outputs of 'hybridgran {manifest['command']}', not of '{command}': "
                 f"choose another {what}"
             )
+        if manifest is None and legacy is not None and legacy(path):
+            manifest = {"files": _foreign(path, products, set())}
         files = set(manifest["files"]) if manifest else set()
         subfolders = [path / name for name in products if (path / name).is_dir()]
         if resume or overwrite:
@@ -72,6 +76,18 @@ class RunFiles:
 
     def _write(self):
         write_json(self.path / MANIFEST, {"command": self.command, "files": sorted(self.files)})
+
+
+def summary_of(*engines):
+    """A ``legacy`` test for :meth:`RunFiles.take`: the folder's summary.json names one of ``engines``."""
+
+    def written_by(path):
+        try:
+            return json.loads((path / "summary.json").read_text()).get("engine") in engines
+        except (OSError, ValueError, AttributeError):
+            return False
+
+    return written_by
 
 
 def _read_manifest(path):

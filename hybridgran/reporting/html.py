@@ -19,6 +19,7 @@ summary ``aspect_ratio`` that disagrees with initial_height_m / initial_width_m 
 
 import base64
 import html
+import json
 import math
 from pathlib import Path
 
@@ -268,7 +269,7 @@ def build_report(run_dirs, out_dir):
     run_dirs = [Path(d) for d in run_dirs]
     if not run_dirs:
         raise InputError("report needs at least one run directory")
-    files = RunFiles.take(out_dir, "report", REPORT_FILES, overwrite=True)
+    files = RunFiles.take(out_dir, "report", REPORT_FILES, overwrite=True, legacy=_earlier_report)
     runs = _unique_labels([load_run(d) for d in run_dirs])
     panels = common_profile_times(runs)
     differences = pairwise_differences(runs)
@@ -293,6 +294,14 @@ def build_report(run_dirs, out_dir):
     with atomic_path(path) as tmp:
         tmp.write_text(render_html(runs, panels, differences, comparisons, warnings, figures), encoding="utf-8")
     return path
+
+
+def _earlier_report(path):
+    """Whether ``path`` holds a report made before run manifests (its report.json has profile panels)."""
+    try:
+        return "profile_panels" in json.loads((path / "report.json").read_text())
+    except (OSError, ValueError, TypeError):
+        return False
 
 
 def _unique_labels(runs):

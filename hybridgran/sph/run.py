@@ -19,7 +19,7 @@ from hybridgran.errors import InputError, InstabilityError
 from hybridgran.io import checkpoint
 from hybridgran.io.console import progress_wanted
 from hybridgran.io.files import atomic_path, read_json, write_json
-from hybridgran.io.runfiles import RunFiles
+from hybridgran.io.runfiles import RunFiles, summary_of
 from hybridgran.sph.kernels.sleep import asleep_mask
 from hybridgran.sph.state import (
     Particles,
@@ -462,7 +462,9 @@ def run_collapse(
     if resume and overwrite:
         raise InputError("--resume continues a run, --overwrite replaces it: give one of them")
     if out_dir is not None:
-        files = RunFiles.take(out_dir, "collapse", OUTPUTS, resume=bool(resume), overwrite=overwrite)
+        files = RunFiles.take(
+            out_dir, "collapse", OUTPUTS, resume=bool(resume), overwrite=overwrite, legacy=summary_of("sph")
+        )
         out_dir = files.path
     run = Run(scene, law=law, materials=materials, out_dir=out_dir, files=files, progress=progress)
     nx, nz = scene.lattice
