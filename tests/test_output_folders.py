@@ -54,8 +54,10 @@ def test_overwrite_removes_only_the_earlier_runs_files(earlier, tmp_path):
     (out / "notes.txt").write_text("mine")
     (out / "frames" / "mine.txt").write_text("mine too")
     old_frames = {p.name for p in (out / "frames").glob("*.vtu")}
+    before = snapshot(out)
     with pytest.raises(InputError, match=r"holds frames/mine.txt that no 'collapse' run wrote there"):
-        collapse(out, 0.02, overwrite=True)  # a foreign file where the run writes: refused
+        collapse(out, 0.02, overwrite=True)  # a foreign file where the run writes: refused, nothing removed
+    assert snapshot(out) == before
     (out / "frames" / "mine.txt").unlink()
     s = collapse(out, 0.02, overwrite=True)
     new_frames = {p.name for p in (out / "frames").glob("*.vtu")}

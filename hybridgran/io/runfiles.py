@@ -45,18 +45,17 @@ class RunFiles:
         if manifest is None and legacy is not None and legacy(path):
             manifest = {"files": _foreign(path, products, set())}
         files = set(manifest["files"]) if manifest else set()
-        subfolders = [path / name for name in products if (path / name).is_dir()]
-        if resume or overwrite:
-            remove_temporaries(path, *subfolders)  # left by a killed run
-        if overwrite:
-            _remove(path, files)
-            files = set()
         foreign = _foreign(path, products, files)
-        if foreign:
+        if foreign:  # checked before anything is removed: a refused run changes nothing
             raise InputError(
                 f"{path}: holds {', '.join(foreign[:4])}{' ...' if len(foreign) > 4 else ''} that no "
                 f"'{command}' run wrote there: choose another {what} (--overwrite removes only a run's own files)"
             )
+        if resume or overwrite:  # the temporaries a killed run left
+            remove_temporaries(path, *(path / name for name in products if (path / name).is_dir()))
+        if overwrite:
+            _remove(path, files)
+            files = set()
         if _existing(path, files) and not (resume or overwrite):
             continues = "" if resume is None else "--resume continues it, "
             raise InputError(
