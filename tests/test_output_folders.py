@@ -97,8 +97,7 @@ def test_a_partial_run_is_not_reported_on(earlier, tmp_path):
 
 @pytest.mark.lammps
 def test_a_crosscheck_refuses_an_earlier_run_or_foreign_files_before_the_engine_starts(tmp_path):
-    """The refusal comes before any engine work; nothing in the folder changes (an earlier version
-    deleted summary.json before it started)."""
+    """The refusal comes before any engine work, and nothing in the folder changes (summary.json included)."""
     from hybridgran.dem.collapse import run_crosscheck
 
     earlier, foreign = tmp_path / "earlier", tmp_path / "foreign"
