@@ -146,3 +146,23 @@ def test_a_run_folder_from_before_manifests_counts_as_that_runs(earlier, tmp_pat
     (report / MANIFEST).unlink()
     build_report([earlier[0]], report)
     assert (report / "report.html").is_file()
+
+
+def test_the_postprocessor_never_writes_into_a_run_folder(earlier, tmp_path):
+    """`postprocess --out RUNDIR` would have replaced the collapse's summary.json; made again into its own
+    folder it replaces its own two files."""
+    from pathlib import Path
+
+    from hybridgran.dem.cellstate import Cell
+    from hybridgran.dem.postprocess import postprocess_dumps
+
+    snippet = Path(__file__).resolve().parents[1] / "lammps_inputs" / "dump_snippet"
+    atoms, contacts = snippet / "atoms.dump", snippet / "contacts.dump"
+    cell = Cell.from_bounds(0, 0.0046, 0, 0.0046, 0, 0.0046)  # the snippet's box (test_postprocess_lammps.py)
+    run, before = earlier
+    with pytest.raises(InputError, match="holds the outputs of 'hybridgran collapse', not of 'postprocess'"):
+        postprocess_dumps(atoms, contacts, cell, run, progress=False)
+    assert snapshot(run) == before
+    post = tmp_path / "post"
+    first = postprocess_dumps(atoms, contacts, cell, post, progress=False)
+    assert postprocess_dumps(atoms, contacts, cell, post, progress=False) == first

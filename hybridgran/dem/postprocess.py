@@ -15,8 +15,10 @@ from tqdm import tqdm
 from hybridgran.dem.cellstate import COMPONENTS, StrainIntegrator, cell_state
 from hybridgran.errors import InputError
 from hybridgran.io.dumps import iter_frames, split_mapping
-from hybridgran.io.files import output_folder, write_csv, write_json
+from hybridgran.io.files import read_json, write_csv, write_json
+from hybridgran.io.runfiles import RunFiles
 
+OUTPUTS = ("cell_states.csv", "summary.json")  # what the post-processor writes into its folder
 STRAIN_COLUMNS = ("exx", "eyy", "ezz", "gxy", "gyz", "gzx")
 STRESS_COLUMNS = tuple(f"s{c}_Pa" for c in COMPONENTS)
 KINETIC_COLUMNS = tuple(f"s{c}_kin_Pa" for c in COMPONENTS)
@@ -70,7 +72,8 @@ def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, fa
         raise InputError(f"--dt must be > 0 s, got {dt}")
     if face_width is not None and not face_width > 0:
         raise InputError(f"--face-width must be > 0 m, got {face_width}")
-    out_dir = output_folder(out_dir)
+    # a post-processing made again replaces its own two files; a folder of another run is refused
+    files = RunFiles.take(out_dir, "postprocess", OUTPUTS, overwrite=True, legacy=_earlier_postprocess)
     maps = split_mapping(mapping)
     frames = _paired(
         iter_frames(atoms_path, "atoms", maps["atoms"]),
@@ -105,7 +108,7 @@ def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, fa
     if not rows["timestep"]:
         raise InputError(f"{atoms_path}: no frames")
 
-    write_csv(out_dir / "cell_states.csv", rows)
+    write_csv(files.claim("cell_states.csv"), rows)
     summary = {
         "atoms_dump": str(atoms_path),
         "contacts_dump": str(contacts_path),
@@ -125,5 +128,13 @@ def postprocess_dumps(atoms_path, contacts_path, cell, out_dir, mapping=None, fa
         "(contacts weighted by (in_cell(1)+in_cell(2))/2); gamma = engineering shear",
         "outputs": ["cell_states.csv"],
     }
-    write_json(out_dir / "summary.json", summary)
+    write_json(files.claim("summary.json"), summary)
     return summary
+
+
+def _earlier_postprocess(path):
+    """Whether ``path`` holds post-processor outputs made before run manifests (its summary names the dumps)."""
+    try:
+        return "atoms_dump" in read_json(path / "summary.json")
+    except (OSError, ValueError, TypeError):
+        return False
