@@ -65,6 +65,7 @@ def write(path, meta, arrays):
     """Write ``arrays`` and the JSON-able ``meta`` to ``path`` atomically (a kill leaves the old file)."""
     if "meta" in arrays:
         raise ValueError("'meta' is reserved for the checkpoint's metadata")
+    arrays = {name: np.ascontiguousarray(a) for name, a in arrays.items()}  # read back C-ordered, as the kernels take
     head = {"format": FORMAT, "version": VERSION, "sha256": digest(arrays, meta), "meta": meta}
     blob = np.frombuffer(json.dumps(head, allow_nan=True).encode(), dtype=np.uint8)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
