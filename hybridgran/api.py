@@ -265,7 +265,17 @@ def calibrate(
     )
 
 
-def collapse(scene="one-sided", law=None, overrides=None, out=None, materials=None, resume=False, progress=False):
+def collapse(
+    scene="one-sided",
+    law=None,
+    overrides=None,
+    out=None,
+    materials=None,
+    resume=False,
+    overwrite=False,
+    keep_checkpoint=False,
+    progress=False,
+):
     """Run an SPH collapse (``hybridgran collapse``): settle the bed, remove the scene's walls, run to rest
     or ``sph.t_end_s``.
 
@@ -280,6 +290,9 @@ def collapse(scene="one-sided", law=None, overrides=None, out=None, materials=No
         temporary folder that is removed afterwards (the result still holds summary, profiles, particles).
     materials : materials TOML path, a Materials, or None for the packaged glass beads.
     resume : continue from ``out``/checkpoint.npz (needs ``out``).
+    overwrite : replace an earlier collapse run in ``out`` (its own files only; without it such a folder
+        is refused).
+    keep_checkpoint : leave ``out``/checkpoint.npz when the run finishes (else removed).
     progress : show a progress bar.
 
     Returns
@@ -303,13 +316,28 @@ def collapse(scene="one-sided", law=None, overrides=None, out=None, materials=No
             return CollapseResult.read(tmp, Particles(**final), keep_path=False)
     out = _folder_arg("out", out)
     run_collapse(
-        scene, law=law, materials=materials, out_dir=out, resume=bool(resume), progress=progress, final_state=final
+        scene,
+        law=law,
+        materials=materials,
+        out_dir=out,
+        resume=bool(resume),
+        overwrite=bool(overwrite),
+        keep_checkpoint=bool(keep_checkpoint),
+        progress=progress,
+        final_state=final,
     )
     return CollapseResult.read(out, Particles(**final))
 
 
 def crosscheck(
-    engine="lammps", scene="one-sided", preset="quick", overrides=None, out="crosscheck", materials=None, ranks=1
+    engine="lammps",
+    scene="one-sided",
+    preset="quick",
+    overrides=None,
+    out="crosscheck",
+    materials=None,
+    ranks=1,
+    overwrite=False,
 ):
     """Run the same collapse directly in DEM (``hybridgran crosscheck``), written in the SPH run's formats.
 
@@ -322,6 +350,8 @@ def crosscheck(
     out : output folder (summary.json, profiles.csv, VTU frames, figures; the engine's files in out/dem).
     materials : materials TOML path, a Materials, or None for the packaged glass beads.
     ranks : MPI ranks of the engine run.
+    overwrite : replace an earlier cross-check in ``out`` (its own files only; without it such a folder
+        is refused).
 
     Returns
     -------
@@ -339,6 +369,7 @@ def crosscheck(
         out,
         materials=_materials_arg(materials),
         nprocs=_count_arg("ranks", ranks),
+        overwrite=bool(overwrite),
     )
     return CollapseResult.read(out)
 

@@ -40,10 +40,11 @@ def run_pipeline(out_dir, *, scene="one-sided", engine="lammps"):
     with _stage(2, f"SPH collapse, scene {scene} (quick size), with the fitted law"):
         sph_scene = resolve_scene(scene, "quick")
         runlog.log_values(dict(sph_scene.values), "sph scene")
-        summary = run_collapse(sph_scene, law=Law.load(summary["law"]), out_dir=out_dir / "sph")
+        # a pipeline run again replaces its own stages' files (only those: hybridgran.io.runfiles)
+        summary = run_collapse(sph_scene, law=Law.load(summary["law"]), out_dir=out_dir / "sph", overwrite=True)
     runlog.log_values(summary, "sph")
     with _stage(3, f"DEM cross-check ({engine}, quick preset)"):
-        summary = run_crosscheck(engine, scene, "quick", {}, out_dir / engine)
+        summary = run_crosscheck(engine, scene, "quick", {}, out_dir / engine, overwrite=True)
     runlog.log_values(summary, engine)
     with _stage(4, "comparison report"):
         runs = [out_dir / "sph", out_dir / engine]

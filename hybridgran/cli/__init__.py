@@ -4,6 +4,7 @@
 commands that set ``run_log=True`` (:mod:`hybridgran.io.runlog`)."""
 
 import argparse
+import signal
 import sys
 import warnings
 
@@ -11,9 +12,13 @@ from hybridgran import __version__
 from hybridgran.cli import bench, calibrate, collapse, crosscheck, law, postprocess, report, run
 from hybridgran.errors import HybridgranError, HybridgranWarning, InputError
 from hybridgran.io import console, runlog
+from hybridgran.io.children import stop_signals
 from hybridgran.io.files import output_folder
 
 COMMANDS = (run, calibrate, postprocess, collapse, crosscheck, report, bench, law)
+RESUMABLE = {  # what the one line of a stopped command adds
+    "collapse": "; --resume continues from its last checkpoint",
+}
 
 
 def build_parser():
@@ -60,7 +65,7 @@ def main(argv=None):
         parser.print_help()
         return 2
     try:
-        with console.quiet(getattr(args, "quiet", False)):
+        with stop_signals(), console.quiet(getattr(args, "quiet", False)):
             result = _run(args, argv)
     except InputError as exc:
         print(f"hybridgran {args.command}: error: {exc}", file=sys.stderr)
@@ -68,7 +73,9 @@ def main(argv=None):
     except HybridgranError as exc:
         print(f"hybridgran {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP as Stopped: engines and temporaries are gone
+        signum = getattr(exc, "signum", signal.SIGINT)
+        kept = RESUMABLE.get(args.command, "")
+        print(f"hybridgran {args.command}: stopped by {signal.Signals(signum).name}{kept}", file=sys.stderr)
+        return 128 + signum
     return int(result or 0)

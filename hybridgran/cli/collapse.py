@@ -21,6 +21,14 @@ def add_cli(subparsers):
     add_set(p)
     add_out(p, "collapse")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.npz")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier collapse run in OUT: remove the files it wrote (and only those) first",
+    )
+    p.add_argument(
+        "--keep-checkpoint", action="store_true", help="keep OUT/checkpoint.npz when the run finishes (else removed)"
+    )
     add_runner_options(p)
     p.set_defaults(func=handler, run_log=True)
     return p
@@ -41,7 +49,14 @@ def handler(args):
     runlog.log_values(dict(scene.values), "scene")
     with runlog.stage("SPH collapse"):
         summary = run_collapse(
-            scene, law=args.law, materials=args.materials, out_dir=args.out, resume=args.resume, progress=None
+            scene,
+            law=args.law,
+            materials=args.materials,
+            out_dir=args.out,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            keep_checkpoint=args.keep_checkpoint,
+            progress=None,
         )
     runlog.log_values(summary)
     print(

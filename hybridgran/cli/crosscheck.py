@@ -38,19 +38,22 @@ def handler(args):
     runlog.log_values(dict(scene.values), "scene")
     quiet = quiet_wanted()
     with runlog.stage(f"DEM collapse ({args.engine})"):
-        summary = collapse.run_crosscheck(
-            args.engine,
-            args.scene,
-            args.preset,
-            args.set or None,
-            args.out,
-            materials=args.materials,
-            nprocs=args.np,
-            progress=None if quiet else _progress_printer(args.engine),
-        )
+        try:
+            summary = collapse.run_crosscheck(
+                args.engine,
+                args.scene,
+                args.preset,
+                args.set or None,
+                args.out,
+                materials=args.materials,
+                nprocs=args.np,
+                progress=None if quiet else _progress_printer(args.engine),
+                overwrite=args.overwrite,
+            )
+        finally:
+            if not quiet:
+                print(file=sys.stderr)  # ends the progress line, before any message
     runlog.log_values(summary)
-    if not quiet:
-        print(file=sys.stderr)
     keys = (
         "engine",
         "grain_diameter_m",
@@ -85,6 +88,11 @@ def add_cli(subparsers):
     p.add_argument("--materials", default=None, help="materials TOML (default: glass beads)")
     add_np(p)
     add_out(p, "crosscheck")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier cross-check in OUT: remove the files it wrote (and only those) first",
+    )
     add_runner_options(p)
     p.set_defaults(func=handler, run_log=True)
     return p

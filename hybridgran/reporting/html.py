@@ -19,6 +19,7 @@ summary ``aspect_ratio`` that disagrees with initial_height_m / initial_width_m 
 
 import base64
 import html
+import json
 import math
 from pathlib import Path
 
@@ -34,7 +35,8 @@ from hybridgran.column.experiments import (
     PAPER_ANGLE_SOURCE,
 )
 from hybridgran.errors import InputError
-from hybridgran.io.files import atomic_path, output_folder, write_json
+from hybridgran.io.files import atomic_path, write_json
+from hybridgran.io.runfiles import RunFiles
 from hybridgran.io.runfolder import SUMMARY_SCHEMA, CollapseRun, is_png, load_run
 from hybridgran.reporting.compare import (
     RUN_TO_RUN_SPREAD,
@@ -87,6 +89,8 @@ def _flatten(d, prefix=""):
     return out
 
 
+# what a report writes (the law figures only with a calibration)
+REPORT_FILES = ("profiles.png", "scalings.png", "report.json", "report.html", "law_A_surfaces.png", "law_mu_i.png")
 _DEPOSIT_HEADER = (
     "run",
     "sides",
@@ -327,24 +331,28 @@ def load_calibration(path, out_dir):
 
 def build_report(run_dirs, out_dir, calibration=None):
     """Read every run directory (and the calibration folder or law file, when given), write the figures,
-    report.json and report.html; return report.html's path."""
+    report.json and report.html; return report.html's path. ``out_dir`` may hold an earlier report
+    (replaced), not a run's outputs or files no report wrote."""
     run_dirs = [Path(d) for d in run_dirs]
     if not run_dirs:
         raise InputError("report needs at least one run directory")
-    out_dir = output_folder(out_dir)
+    files = RunFiles.take(out_dir, "report", REPORT_FILES, overwrite=True, legacy=_earlier_report)
     runs = _unique_labels([load_run(d) for d in run_dirs])
     panels = common_profile_times(runs)
     differences = pairwise_differences(runs)
     comparisons = [experiment_comparison(r) for r in runs]
     disagreements = engine_disagreements(runs, comparisons)
-    calibration = None if calibration is None else load_calibration(calibration, out_dir)
+    if calibration is not None:
+        for name in ("law_A_surfaces.png", "law_mu_i.png"):
+            files.claim(name)
+        calibration = load_calibration(calibration, files.path)
     warnings = report_warnings(runs)
     figures = {
-        "profiles": plot_profiles(runs, panels, out_dir / "profiles.png"),
-        "scalings": plot_scalings(runs, comparisons, out_dir / "scalings.png"),
+        "profiles": plot_profiles(runs, panels, files.claim("profiles.png")),
+        "scalings": plot_scalings(runs, comparisons, files.claim("scalings.png")),
     }
     write_json(
-        out_dir / "report.json",
+        files.claim("report.json"),
         {
             "runs": [{"label": r.label, "path": str(r.path), "engine": r.engine} for r in runs],
             "profile_panels": [{"title": t, "times_s": ts} for t, ts in panels],
@@ -356,11 +364,19 @@ def build_report(run_dirs, out_dir, calibration=None):
             "paper_angle_of_repose_deg": PAPER_ANGLE_OF_REPOSE_DEG,
         },
     )
-    path = out_dir / "report.html"
+    path = files.claim("report.html")
     with atomic_path(path) as tmp:
         text = render_html(runs, panels, differences, comparisons, warnings, figures, disagreements, calibration)
         tmp.write_text(text, encoding="utf-8")
     return path
+
+
+def _earlier_report(path):
+    """Whether ``path`` holds a report made before run manifests (its report.json has profile panels)."""
+    try:
+        return "profile_panels" in json.loads((path / "report.json").read_text())
+    except (OSError, ValueError, TypeError):
+        return False
 
 
 def _unique_labels(runs):
