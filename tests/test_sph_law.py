@@ -17,7 +17,10 @@ from hybridgran.sph.kernels.constitutive import (
     moduli_at,
     packing_factor,
     quasi_static_update_2d,
+    steady_friction,
 )
+
+ZERO = np.zeros((1, 4))  # the settled stress sigma0, unused by the elastoplastic form
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +80,9 @@ def shear(law, gamma_end, n=4000, p0=1000.0, rho=1500.0):
     rate, dt = 1.0, gamma_end / n
     out = []
     for _ in range(n):
-        quasi_static_update_2d(0, 0.0, 0.5 * rate, 0.5 * rate, 0.0, dt, sig, strain, e_acc, rhoa, law.arrays, qs, table)
+        quasi_static_update_2d(
+            0, 0.0, 0.5 * rate, 0.5 * rate, 0.0, dt, sig, sig, ZERO, strain, e_acc, rhoa, law.arrays, qs, table
+        )
         out.append((abs(strain[0, 3]), abs(sig[0, 3]), sig[0, :3].mean()))
     return np.array(out), sig, e_acc, rhoa
 
@@ -103,7 +108,7 @@ def test_unloading_is_elastic(law):
     strain = np.zeros((1, 4))
     tau0 = sig[0, 3]
     for _ in range(20):  # reverse by 2e-3
-        quasi_static_update_2d(0, 0.0, -0.5, -0.5, 0.0, 1e-4, sig, strain, e_acc, rho, law.arrays, qs, table)
+        quasi_static_update_2d(0, 0.0, -0.5, -0.5, 0.0, 1e-4, sig, sig, ZERO, strain, e_acc, rho, law.arrays, qs, table)
     p = sig[0, :3].mean()
     mu = mobilised_friction(law.arrays, e_acc[0], rho[0], qs)
     a4 = moduli_at(table, qs, rho[0])[2]
@@ -118,7 +123,7 @@ def test_tension_cut_off(law):
     strain = np.zeros((1, 4))
     e_acc = np.zeros(1)
     rho = np.array([1500.0])
-    quasi_static_update_2d(0, 10.0, 0.0, 0.0, 10.0, 1e-2, sig, strain, e_acc, rho, law.arrays, qs, table)
+    quasi_static_update_2d(0, 10.0, 0.0, 0.0, 10.0, 1e-2, sig, sig, ZERO, strain, e_acc, rho, law.arrays, qs, table)
     assert np.all(sig == 0.0)
     assert rho[0] < 1500.0 * math.exp(-0.19)
 
@@ -140,13 +145,28 @@ def test_collisional_stress_is_small_and_grows_with_shear_rate():
     assert p_dilute < 0.05 * p2  # vanishes as a particle flies apart
 
 
-def test_contact_loss_below_phi_c(law):
-    """Loosening below phi_c scales the stress by (phi/phi_c)^6, and cycling a loose particle does
-    not ratchet its stress up through the tension cut-off."""
+def test_packing_multiplier_is_reversible(law):
+    """Below phi_c the stress is the intact stress times (phi/phi_c)^6, a plain multiplier: the same
+    intact stress at a packing above phi_c again carries in full."""
     qs, table = quasi_static(law)
-    phi_c = qs.phi_critical
+    qs = qs._replace(mu_floor=steady_friction(law, 1500.0))  # as make_setup: the state lies inside the cone
+    intact = np.array([[800.0, 700.0, 800.0, 50.0]])
+    for phi in (0.45, 0.55):
+        sig = np.zeros((1, 4))
+        rho = np.array([phi * qs.rho_particle])
+        quasi_static_update_2d(0, 0.0, 0.0, 0.0, 0.0, 1e-4, sig, intact, ZERO, np.zeros((1, 4)), np.zeros(1), rho,
+                               law.arrays, qs, table)  # fmt: skip
+        np.testing.assert_allclose(intact, [[800.0, 700.0, 800.0, 50.0]], rtol=1e-12)
+        np.testing.assert_allclose(sig, min(1.0, (phi / qs.phi_critical) ** 6) * intact, rtol=1e-12)
+
+
+def test_loose_cycling_does_not_ratchet(law):
+    """A particle loosened below phi_c and then cycled in volume keeps an intact stress bounded by
+    one cycle's elastic increment (the tension cut-off does not pump it up)."""
+    qs, table = quasi_static(law)
     rho0 = 0.53 * qs.rho_particle
     sig = np.array([[800.0, 800.0, 800.0, 0.0]])
+    intact = sig.copy()
     strain = np.zeros((1, 4))
     e_acc = np.full(1, 0.1)
     rho = np.array([rho0])
@@ -154,12 +174,13 @@ def test_contact_loss_below_phi_c(law):
     steps = 100
     dt = math.log(rho0 / (0.45 * qs.rho_particle)) / (2 * rate * steps)  # to phi = 0.45
     for _ in range(steps):
-        quasi_static_update_2d(0, rate, 0.0, 0.0, rate, dt, sig, strain, e_acc, rho, law.arrays, qs, table)
+        quasi_static_update_2d(
+            0, rate, 0.0, 0.0, rate, dt, sig, intact, ZERO, strain, e_acc, rho, law.arrays, qs, table
+        )
     phi = rho[0] / qs.rho_particle
     assert phi == pytest.approx(0.45, rel=1e-9)
-    assert 0 <= sig[0, :3].mean() < 800.0 * (phi / phi_c) ** 6
     amp = 2e-3  # volumetric strain amplitude of the cycles, each half-cycle in 10 steps
-    a1 = moduli_at(table, qs, rho[0])[0] * (phi / phi_c) ** 6
+    a1 = moduli_at(table, qs, rho[0])[0]
     for _ in range(100):
         for sign in (-1.0, 1.0, 1.0, -1.0):
             for _ in range(10):
@@ -171,6 +192,8 @@ def test_contact_loss_below_phi_c(law):
                     sign * rate,
                     amp / (20 * rate),
                     sig,
+                    intact,
+                    ZERO,
                     strain,
                     e_acc,
                     rho,
@@ -178,4 +201,5 @@ def test_contact_loss_below_phi_c(law):
                     qs,
                     table,
                 )
-    assert sig[0, :3].mean() < 2 * a1 * amp
+    assert intact[0, :3].mean() < 2 * a1 * amp
+    np.testing.assert_allclose(sig, packing_factor(rho[0] / qs.rho_particle, qs) * intact, rtol=1e-12)

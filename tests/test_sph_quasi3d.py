@@ -267,9 +267,11 @@ def test_3d_update_equals_plane_strain_update_for_in_plane_motion():
     s2[0, :3] = s3[0, :3] = [300.0, 250.0, 400.0]
     for _ in range(200):
         lxx, lxz, lzx, lzz = rng.normal(0, 2.0, 4)
-        c2 = quasi_static_update_2d(0, lxx, lxz, lzx, lzz, 1e-4, s2, e2, r2, a2, law.arrays, qs, table)
+        c2 = quasi_static_update_2d(
+            0, lxx, lxz, lzx, lzz, 1e-4, s2, s2, np.zeros((1, 4)), e2, r2, a2, law.arrays, qs, table
+        )
         L = np.array([[lxx, 0, lxz, 0, 0, 0, lzx, 0, lzz]])
-        c3 = quasi_static_update_3d(0, L, 1e-4, s3, e3, r3, a3, law.arrays, qs, table)
+        c3 = quasi_static_update_3d(0, L, 1e-4, s3, s3, np.zeros((1, 6)), e3, r3, a3, law.arrays, qs, table)
         assert c3 == pytest.approx(c2, rel=1e-12)
     np.testing.assert_allclose(s3[0, [0, 1, 2, 5]], s2[0], rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(s3[0, 3:5], 0.0, atol=1e-12)

@@ -6,8 +6,8 @@ left wall at x = 0 and a right wall at x = width; the walls named in ``[walls] r
 away at t = 0 of the collapse: ``["right"]`` is the one-sided collapse (paper Fig. 4),
 ``["left", "right"]`` the two-sided one (Fig. 3), ``[]`` a bed that stays in its box.
 
-``[sph]`` and ``[physics]`` belong to the SPH solver; ``[dem]`` is reserved for the DEM collapse,
-whose engineer extends :data:`DEM_FIELDS`.
+``[sph]``, ``[physics]`` and ``[law]`` (``form``: which reading of the law) belong to the SPH
+solver; ``[dem]`` is reserved for the DEM collapse, whose engineer extends :data:`DEM_FIELDS`.
 """
 
 import math
@@ -20,6 +20,7 @@ from hybridgran.config.schema import Field, nest, parse_overrides, read_toml, va
 from hybridgran.errors import InputError
 
 OUTPUT_FIELDS = ("velocity", "packing_fraction", "stress", "strain", "shear_strain")
+LAW_FORMS = ("elastoplastic", "paper", "mu_i")  # sph.kernels.constitutive: the quasi-static stress forms
 
 SPH_FIELDS = {
     "sph.spacing_m": Field(float, lo=0.0, lo_open=True, hi=1.0, help="initial particle spacing"),
@@ -82,6 +83,16 @@ PHYSICS_FIELDS = {
     ),
 }
 
+LAW_FIELDS = {
+    "law.form": Field(
+        str,
+        "elastoplastic",
+        choices=LAW_FORMS,
+        help="SPH quasi-static stress: 'paper' eqs 1-6 as written, 'elastoplastic' the hypoelastic-plastic "
+        "reading, 'mu_i' the mu(I) rheology (the law's mu_i section); see sph/kernels/constitutive.py",
+    ),
+}
+
 # The DEM cross-check's keys; the DEM engineer adds to this dict.
 DEM_FIELDS = {
     "dem.grain_diameter_m": Field(float, 1.5e-3, lo=0.0, lo_open=True, hi=0.1),
@@ -106,6 +117,7 @@ SCHEMA = {
     "output.fields": Field(list, list(OUTPUT_FIELDS), choices=OUTPUT_FIELDS),
     **SPH_FIELDS,
     **PHYSICS_FIELDS,
+    **LAW_FIELDS,
     **DEM_FIELDS,
 }
 
@@ -130,6 +142,10 @@ class Scene:
     @property
     def physics(self):
         return self.section("physics")
+
+    @property
+    def law_form(self):
+        return self.values["law.form"]
 
     @property
     def dem(self):

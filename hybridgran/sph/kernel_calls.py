@@ -19,10 +19,12 @@ def velocity_gradient_2d(*, pos, vel, vol, active, nbr, nnb, h, grad):
     eq2.velocity_gradient_2d(pos, vel, vol, active, nbr, nnb, h, grad)
 
 
-def update_stress_2d(*, active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
+def update_stress_2d(
+    *, active, grad, dt, sig_s, sig_int, sig0, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
+):
     """Returns the number of particles in tension (artificial stress on)."""
     return eq2.update_stress_2d(
-        active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
+        active, grad, dt, sig_s, sig_int, sig0, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
     )
 
 
@@ -99,10 +101,12 @@ def velocity_gradient_3d(*, pos, vel, vol, active, nbr, nnb, h, depth, grad):
     eq3.velocity_gradient_3d(pos, vel, vol, active, nbr, nnb, h, depth, grad)
 
 
-def update_stress_3d(*, active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
+def update_stress_3d(
+    *, active, grad, dt, sig_s, sig_int, sig0, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
+):
     """Returns the number of particles in tension (artificial stress on)."""
     return eq3.update_stress_3d(
-        active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
+        active, grad, dt, sig_s, sig_int, sig0, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
     )
 
 

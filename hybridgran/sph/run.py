@@ -32,7 +32,7 @@ from hybridgran.sph.stepper import Stepper
 CHECKPOINT = "checkpoint.npz"
 CHECKPOINT_VERSION = 2
 SETTLE_KE_RATIO = 1e-7  # settled: KE below this fraction of the bed's potential energy
-SETTLE_RAMP = 0.5  # fraction of settle_time_s over which gravity is ramped up
+LOOSE_PACKING = 0.5  # loose_fraction_at_rest: particles at rest below this packing
 PARALLEL_MIN_PARTICLES = 1000  # granular particles from which the kernels run on every thread
 AT_REST_MIN_TIME_S = 0.02  # no at-rest verdict before this (KE and released PE are both ~0 at t = 0)
 AT_REST_HOLD_S = 0.05  # ... and the criterion must hold this long (a slowly starting slide is not rest)
@@ -106,11 +106,12 @@ class Run:
 
     # --- stages ------------------------------------------------------------------------------
     def settle(self):
-        """Form the bed under gravity with all walls, until its kinetic energy is small.
+        """Settle the bed with all walls, until its kinetic energy is small.
 
-        Gravity is ramped up linearly over the first SETTLE_RAMP of the stage (a quasi-static
-        filling: the bed compacts monotonically, so the wall friction is mobilised as in a filled
-        silo, Janssen 1895) and then held; velocities are relaxed at ``settle_damping_per_s``."""
+        The bed starts in its geostatic stress (state.geostatic_stress: the weight of the column,
+        screened as in a filled silo where the front/back walls carry friction, Janssen 1895), so
+        gravity is full from the start and the stage only removes the lattice's discretisation
+        error; velocities are relaxed at ``settle_damping_per_s``."""
         s = self.setup
         p = initial_particles(s)
         t_max = self.scene.physics["settle_time_s"]
@@ -120,14 +121,13 @@ class Run:
         n = 0
         start = time.perf_counter()
         pe_ref = potential_energy(p, depth, s.gravity)
-        ramp = SETTLE_RAMP * t_max
         while t < t_max:
             dt = self.stepper.time_step(p)
-            p = self.stepper.step(p, dt, damping, (0.0, -s.gravity * min(1.0, t / ramp)) if ramp > 0 else None)
+            p = self.stepper.step(p, dt, damping)
             t += dt
             n += 1
             self.stepper.check(p, n, t, dt, stage="settling")
-            if n % 50 == 0 and t > ramp and kinetic_energy(p, depth) < SETTLE_KE_RATIO * pe_ref:
+            if n % 50 == 0 and kinetic_energy(p, depth) < SETTLE_KE_RATIO * pe_ref:
                 break
         self.stepping_wall += time.perf_counter() - start
         p.vel[:] = 0.0
@@ -268,6 +268,19 @@ class Run:
             self.recorder.add_energy(self.t, kinetic_energy(self.p, self.setup.mass_depth), self.released_potential())
         self.n_outputs += 1
 
+    def loose_fraction_at_rest(self):
+        """Of the particles at rest (slower than the sleep speed, 1 mm/s where sleep is off), the
+        fraction with packing below LOOSE_PACKING; None when none is at rest."""
+        if self.p is None or self.p.nf == 0:
+            return None
+        p = self.p
+        v_rest = self.scene.sph["sleep_speed_mps"] or 1e-3
+        rest = (p.vel[: p.nf] ** 2).sum(1) < v_rest**2
+        if not rest.any():
+            return None
+        loose = p.rho[: p.nf] < LOOSE_PACKING * self.setup.materials.density_kgm3
+        return float(np.count_nonzero(rest & loose) / np.count_nonzero(rest))
+
     def summary(self):
         s = self.setup
         sc = self.scene
@@ -287,6 +300,8 @@ class Run:
             "t_end_s": self.t,
             "t_max_s": sc.sph["t_end_s"],
             "at_rest": bool(self.at_rest),
+            "law_form": sc.law_form,
+            "loose_fraction_at_rest": self.loose_fraction_at_rest(),
             "kinetic_over_released_energy": self.ke_ratio,
             "wall_time_s": self.stepping_wall if self.wall_time is None else self.wall_time,
             "stepping_wall_time_s": self.stepping_wall,
@@ -369,6 +384,9 @@ class Run:
             meta = pickle.loads(data["meta"].tobytes())
             if meta.get("version") != CHECKPOINT_VERSION:
                 raise InputError(f"{path}: checkpoint version {meta.get('version')}, expected {CHECKPOINT_VERSION}")
+            form = meta["scene"].get("law", {}).get("form", "elastoplastic")
+            if form != self.scene.law_form:
+                raise InputError(f"{path}: checkpoint was run with law.form = {form!r}, not {self.scene.law_form!r}")
             if _resumable(meta["scene"]) != _resumable(self.scene.as_dict()):
                 raise InputError(
                     f"{path}: checkpoint was written for a different scene (or --set values); "

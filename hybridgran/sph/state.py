@@ -10,8 +10,10 @@ import numpy as np
 
 from hybridgran.column.geometry import CollapseGeometry, floor_span
 from hybridgran.config.materials import load_materials
+from hybridgran.config.scene import LAW_FORMS
 from hybridgran.constitutive.lawfile import Law
-from hybridgran.sph.kernels.constitutive import Kinetic, QuasiStatic, elastic_moduli_table
+from hybridgran.errors import InputError
+from hybridgran.sph.kernels.constitutive import Kinetic, QuasiStatic, elastic_moduli_table, steady_friction
 from hybridgran.sph.kernels.smoothing import SUPPORT, w2, w3
 from hybridgran.sph.walls import WALL_NAMES, extrude_over_depth, n_layers, wall_particles
 
@@ -50,6 +52,8 @@ class Setup:
     span: tuple
     bounds: tuple  # lo_x, hi_x, lo_z, hi_z for the "left the domain" check
     geometry: CollapseGeometry
+    k0: float  # at-rest ratio of the settled stress (geostatic_stress)
+    janssen_length: float  # m; inf where the front/back walls carry no friction
 
     @property
     def mass_depth(self):
@@ -78,6 +82,8 @@ class Particles:
     acc: np.ndarray = field(default=None)
     wall_push: np.ndarray = field(default=None)
     quiet: np.ndarray = field(default=None)  # steps in a row below the sleep speed (sleep.py)
+    sig_int: np.ndarray = field(default=None)  # intact quasi-static stress: sig_s = (phi/phi_c)^n sig_int
+    sig0: np.ndarray = field(default=None)  # settled geostatic stress (geostatic_stress)
 
     def __post_init__(self):
         nf = self.nf
@@ -89,9 +95,13 @@ class Particles:
             self.acc = np.zeros((nf, 2))
         if self.wall_push is None:
             self.wall_push = np.zeros((nf, 3))
+        if self.sig_int is None:
+            self.sig_int = self.sig_s.copy()
+        if self.sig0 is None:
+            self.sig0 = np.zeros_like(self.sig_s)
 
     ALL = ("pos", "vel", "rho", "mass", "sig_m", "art", "c", "wall_id")
-    MOVING = ("sig_s", "strain", "e_acc", "ids", "grad", "acc", "wall_push", "quiet")
+    MOVING = ("sig_s", "sig_int", "sig0", "strain", "e_acc", "ids", "grad", "acc", "wall_push", "quiet")
 
     def arrays(self):
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "nf"}
@@ -115,7 +125,17 @@ def make_setup(scene, law=None, materials=None):
     table, source = elastic_moduli_table(law, rho_lo, rho_hi)
     drho = (rho_hi - rho_lo) / (len(table) - 1)
     g = ph["gravity_mps2"]
-    qs = QuasiStatic(rho_lo, rho_hi, rho0 * g * spacing, ph["phi_critical"], ph["phi_exponent"], rho_p, rho_lo, drho)
+    qs = QuasiStatic(
+        rho_lo,
+        rho_hi,
+        rho0 * g * spacing,
+        ph["phi_critical"],
+        ph["phi_exponent"],
+        rho_p,
+        rho_lo,
+        drho,
+        **form_scalars(scene.law_form, law, rho0, materials.diameter_m),
+    )
     kin = Kinetic(materials.diameter_m, materials.restitution, rho_p, 0.64) if ph["kinetic_stress"] else None
     nx, nz = scene.lattice
     width, height = nx * spacing, nz * spacing
@@ -127,6 +147,9 @@ def make_setup(scene, law=None, materials=None):
     bounds = (span[0] - margin, span[1] + margin, -layers * spacing, max(4 * height, height + 0.1))
     geometry = CollapseGeometry.for_box(scene.removed_walls, width, height, spacing)
     mass = rho0 * spacing * spacing * (spacing_y if dim == 3 else 1.0)
+    k0 = jaky_k0(qs.mu_s if qs.form == LAW_FORMS.index("mu_i") else steady_friction(law, rho0))
+    side_friction = (ph["side_wall_friction"] if dim == 2 else True) and materials.wall_friction > 0
+    janssen = scene.depth_m / (2 * materials.wall_friction * k0) if side_friction else math.inf
     w_dp = w3((spacing * spacing * spacing_y) ** (1.0 / 3.0), h) if dim == 3 else w2(spacing, h)
     return Setup(
         scene=scene,
@@ -157,11 +180,54 @@ def make_setup(scene, law=None, materials=None):
         span=span,
         bounds=bounds,
         geometry=geometry,
+        k0=k0,
+        janssen_length=janssen,
     )
 
 
+def form_scalars(form, law, rho0, diameter):
+    """The QuasiStatic fields of the law form (sph/kernels/constitutive.py)."""
+    out = {"form": LAW_FORMS.index(form), "mu_floor": steady_friction(law, rho0) if form == "elastoplastic" else 0.0}
+    level = law.data.get("stress_level")
+    if level is not None:
+        out.update(level_ref=float(level["reference_Pa"]), level_exp=float(level["exponent"]))
+    if form == "mu_i":
+        mu_i = law.mu_i
+        if mu_i is None:
+            raise InputError(
+                f"{getattr(law, 'path', 'law file')}: law.form = 'mu_i' needs the law's 'mu_i' section "
+                "(mu_s, mu_2, I0); this law has none"
+            )
+        out.update(diameter=float(diameter), mu_s=float(mu_i["mu_s"]), mu_2=float(mu_i["mu_2"]), i0=float(mu_i["I0"]))
+    return out
+
+
+def jaky_k0(mu):
+    """At-rest earth pressure ratio K0 = 1 - sin(atan mu) (Jaky 1944)."""
+    return 1.0 - math.sin(math.atan(mu))
+
+
+def geostatic_stress(setup, pos, n_sig):
+    """The settled stress at the positions of the lattice bed: sigma_zz the weight of the column
+    above (Janssen's where the front/back walls carry friction), sigma_xx = sigma_yy = K0 sigma_zz
+    (sph/kernels/constitutive.py). In 3-D the walls' share of the weight reaches them through
+    sigma_yz = mu_w K0 sigma_zz (1 - 2 y / W), linear across the depth W: the vertical balance
+    d sigma_zz/dz + d sigma_yz/dy = -rho g of the Janssen slice, resolved."""
+    z = pos[:, -1]
+    depth = np.maximum(setup.scene.lattice[1] * setup.spacing - z, 0.0)
+    lam = setup.janssen_length
+    weight = setup.rho0 * setup.gravity
+    szz = weight * (depth if math.isinf(lam) else lam * -np.expm1(-depth / lam))
+    out = np.zeros((len(z), n_sig))
+    out[:, 0] = out[:, 1] = setup.k0 * szz
+    out[:, 2] = szz
+    if n_sig == 6 and not math.isinf(lam):
+        out[:, 4] = setup.mu_wall * setup.k0 * szz * (1.0 - 2.0 * pos[:, 1] / setup.scene.depth_m)
+    return out
+
+
 def initial_particles(setup):
-    """The lattice bed (stress free, at the scene's packing) inside all three walls."""
+    """The lattice bed at the scene's packing, in its geostatic stress, inside all three walls."""
     nx, nz = setup.scene.lattice
     s = setup.spacing
     ix, iz = np.meshgrid(np.arange(nx), np.arange(nz), indexing="xy")
@@ -189,7 +255,7 @@ def initial_particles(setup):
         art=np.zeros((n, 3)),
         c=np.full(n, setup.c_ref),
         wall_id=np.concatenate([np.full(nf, -1), wall_ids]).astype(np.int64),
-        sig_s=np.zeros((nf, n_sig)),
+        sig_s=geostatic_stress(setup, bed, n_sig),
         strain=np.zeros((nf, n_sig)),
         e_acc=np.zeros(nf),
         ids=np.arange(nf),
@@ -197,6 +263,7 @@ def initial_particles(setup):
         acc=np.zeros((nf, dim)),
         wall_push=np.zeros((nf, 4 if dim == 3 else 3)),
     )
+    p.sig0[:] = p.sig_s
     return p
 
 

@@ -240,7 +240,7 @@ class Stepper:
 
     def step(self, p, dt, damping=0.0, gravity=None):
         """One step; ``gravity`` (gx, gz) in m/s^2 in the x-z plane, default (0, -g) of the scene
-        (the settling ramp scales it; the slope-stability test tilts it)."""
+        (the slope-stability test tilts it)."""
         s = self.setup
         gx, gz = (0.0, -s.gravity) if gravity is None else gravity
         p = self.neighbours(p)
@@ -270,6 +270,8 @@ class Stepper:
             grad=p.grad,
             dt=dt,
             sig_s=p.sig_s,
+            sig_int=p.sig_int,
+            sig0=p.sig0,
             strain=p.strain,
             e_acc=p.e_acc,
             rho=p.rho,
@@ -351,6 +353,8 @@ class Stepper:
             grad=p.grad,
             dt=dt,
             sig_s=p.sig_s,
+            sig_int=p.sig_int,
+            sig0=p.sig0,
             strain=p.strain,
             e_acc=p.e_acc,
             rho=p.rho,

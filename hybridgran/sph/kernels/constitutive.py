@@ -1,52 +1,98 @@
-"""The stresses of eqs 10-12: the quasi-static stress from the fitted law and the collisional stress
-from kinetic theory, per particle (x horizontal, z vertical, y across the channel). Written out below
-for 2-D plane strain (:func:`quasi_static_update_2d`); :func:`quasi_static_update_3d` is the same
-update on all six components for the quasi-3-D solver.
+"""The stresses of eqs 10-12: the quasi-static stress sigma_s in one of three law forms (scene key
+``law.form``) and the collisional stress from kinetic theory, per particle (x horizontal, z vertical,
+y across the channel). :func:`quasi_static_update_2d` is the 2-D plane-strain update,
+:func:`quasi_static_update_3d` the same on all six components for the quasi-3-D solver.
 
-Convention (as in :mod:`hybridgran.constitutive.lawfile`): stress and strain compressive positive, engineering shear,
-components stored as (xx, yy, zz, zx) in 2-D, where xy = yz = 0 and eps_yy = 0, and as Voigt
-6-vectors (xx, yy, zz, xy, yz, zx) in 3-D.
+Convention (as in :mod:`hybridgran.constitutive.lawfile`): stress and strain compressive positive,
+engineering shear, components stored as (xx, yy, zz, zx) in 2-D, where xy = yz = 0 and eps_yy = 0,
+and as Voigt 6-vectors (xx, yy, zz, xy, yz, zx) in 3-D. Per step, with D the symmetric velocity
+gradient and w its spin (tension-positive rates): d_eps = -D dt, d_gamma_zx = -2 D_xz dt.
 
-Quasi-static stress sigma_s: a hypoelastic-plastic reading of the law (eqs 1-6)
--------------------------------------------------------------------------------------------
-Per step, with D the symmetric velocity gradient and w its spin (tension-positive rates):
+Per particle three stresses are kept: ``sig0`` the settled geostatic stress (fixed), ``sig_int`` the
+intact quasi-static stress and ``sig`` = f(phi) sig_int, the stress the momentum equation sees.
 
-* strain increment (compressive positive)  d_eps = -D dt,  d_gamma_zx = -2 D_xz dt;
-* elastic trial with the law's small-strain moduli at the particle's bulk density
-  (A1, A2 in Pa; A4 the shear modulus over P), the normal-shear couplings A3, A5, A6 left out:
-      d_sxx = A1 d_exx + A2 (d_eyy + d_ezz)   (and cyclic),   d_tzx = A4 P d_gamma_zx,
-  P = sqrt(sxx^2 + syy^2 + szz^2) floored at ``p_floor`` so that a stress-free particle can start
-  to carry shear;
-* the Jaumann co-rotational terms (Bui et al. 2008, eq 6):  sigma += (w.sigma - sigma.w) dt;
-* the law's frictional envelope: the law in simple shear gives tau / P = F4(gamma, rho) (the
-  loading branch's A4 times strain, :func:`hybridgran.constitutive.lawfile.law_mobilised_friction`). It is applied
-  as a Drucker-Prager cone on the rotation invariants
-      sqrt(J2) <= mu_m * P_eq,   P_eq = sqrt(3) p = (sxx + syy + szz) / sqrt(3),
-      mu_m = F4(e_acc, rho),
-  where sqrt(J2) is |tau| in pure shear and P_eq is P when the three normal stresses are equal,
-  so in monotonic simple shear (e_acc = gamma) the stress follows the law exactly; elsewhere P_eq
-  <= P (Cauchy-Schwarz), i.e. the cone is the law's strength with P measured isotropically. The
-  deviator of a trial outside the cone is scaled back onto it (radial return, no plastic volume
-  change); inside it the response is elastic, so unloading is Masing-like.
-  e_acc = sum sqrt(2 d_e':d_e') is the accumulated equivalent shear strain (monotone; equal to
-  sum |d_gamma| in simple shear);
-* cohesionless tension cut-off: if the mean stress p is negative the stress is reset to zero
-  (Bui, Fukagawa, Sako & Ohno 2008, Int. J. Numer. Anal. Meth. Geomech. 32, 1537, section 3.3).
+Settled state sigma0 (all forms)
+--------------------------------
+The bed starts in its geostatic stress (:func:`hybridgran.sph.state.geostatic_stress`):
+sigma_zz the weight of the column above, sigma_xx = sigma_yy = K0 sigma_zz with Jaky's
+K0 = 1 - sin(atan mu) (Jaky 1944, J. Soc. Hung. Archit. Eng.; the at-rest ratio of a normally
+consolidated granular fill), mu the form's steady friction (below). Where the front/back walls carry
+friction the column is Janssen's (1895): sigma_zz = rho g lam (1 - exp(-d / lam)),
+lam = W / (2 mu_w K0). The settling stage then runs at full gravity: it removes the lattice's
+discretisation error, not the weight.
 
-The law is evaluated with the bulk density clamped to its valid range. A law whose small-strain
-moduli are not usable (non-positive A1 or A4, A2 >= A1, e.g. a polynomial fit that turns over at
-the edge of its strain range) falls back to robust secant values of the same law: the median of
-A1, A2 over the valid normal-strain range and the largest A4 over the valid shear-strain range; the
-run records which was used (``moduli_source``).
+Steady friction mu_ss: the law's F4 (tau/P in simple shear) at the data's largest shear strain and
+the scene's initial bulk density (clamped to the law's range); ``mu_i``: mu_s.
 
-Below the critical packing phi_c (0.523, simple cubic) the contact network breaks and the paper
-multiplies the quasi-static stress by f(phi) = (phi/phi_c)^n, n = 6 (section 4). Here f acts on the
-stress state itself, as an irreversible loss of contacts: when phi falls the stress is scaled by
-f(phi_new)/f(phi_old) (so a monotonic loosening from phi_c gives exactly sigma f(phi)), and the
-broken network's stiffness is f times the law's moduli; when phi rises again the stress is rebuilt
-through those elastic increments rather than restored. (Keeping an unscaled stress and scaling
-only the momentum stress lets the hidden state ratchet up through the tension cut-off while a
-region is loose, and come back at full strength when it re-compacts: a blow-up.)
+Packing multiplier (all forms)
+------------------------------
+Below phi_c (0.523, simple cubic) the paper multiplies the quasi-static stress by
+f(phi) = (phi/phi_c)^n, n = 6 (section 4): a plain, reversible multiplier, sig = f(phi) sig_int.
+A loose particle that re-compacts gets its intact stress back. The intact stress is still
+cohesionless: where its mean is not compressive it is zero (below); in the paper form that is a
+cut-off of the output only (the strain is kept), so re-compaction restores it.
+
+``law.form = "paper"``: eqs 1-6 as written
+------------------------------------------
+    sig_int = sigma0 + A(e_n, e_s, rho_b) . eps          (normal stresses: A1, A2, A3 of eq 1-3)
+    tau     = sigma0_tau + (A4, A5, A6) . gamma  P        (eqs 4-6; P = |normal stress vector|)
+eps is the strain accumulated from the settled state (eps = 0 at the start of the run) through the
+Jaumann rate: eps += d_eps + (w eps - eps w) dt, so a rigid rotation leaves it unchanged (objective;
+Bui et al. 2008 use the same rate for the stress). e_n = |(exx, eyy, ezz)|, e_s = |(gxy, gyz, gzx)|
+of that strain; A1..A6 the fitted surfaces at the current e_n, e_s and bulk density (clamped to the
+law's range), A1..A3 times :meth:`hybridgran.constitutive.lawfile.Law.stress_level_factor` at
+P0 = |sigma0 normals| (1 without the law's "stress_level" section). P in eqs 4-6 is the norm of
+the total normal stresses sigma0 + A eps: the shear cell shears a bed consolidated to its normal
+stress, and F4 = tau/P there is the ratio to that total.
+Choices the paper leaves open, and why:
+* branch: per particle and step, A1, A2 from the unloading branch when e_n decreased in the step
+  and A3..A6 from it when e_s decreased (the shear cell's own definition: loading while the scalar
+  strain grows). The fitted unloading surface is used only where it is a usable stiffness
+  (A1 > 0, A2 < A1, A4 >= 0); elsewhere the loading one, so a fit that turns over (the embedded
+  law's unloading fit does at its strain ends) cannot make a negative stiffness.
+* reversal: no memory of the reversal point; the branches join at the same total strain (the
+  secant form gives the stress from the strain directly), so a reversal may jump by the
+  difference of the two surfaces there, which the law defines and the fit bounds.
+* strain reset: never. The secant form saturates (A ~ F/e) at large strain, so a strain of order 1
+  is a frictional plateau, not an unbounded stress.
+* out-of-plane shears: in 2-D plane strain txy = A5 gzx P and tyz = A6 gzx P do not act in the
+  x-z momentum balance and are not stored; tzx = A4 gzx P.
+* no yield surface and no flow rule: the paper's law has none.
+
+``law.form = "elastoplastic"``: a hypoelastic-plastic reading
+-------------------------------------------------------------
+* elastic trial with the law's small-strain moduli at the bulk density (A1, A2 in Pa; A4 the shear
+  modulus over P, :func:`elastic_moduli_table`; A3, A5, A6 left out):
+      d_sxx = A1 d_exx + A2 (d_eyy + d_ezz) (and cyclic),  d_tzx = A4 P d_gamma_zx,
+  P = sqrt(sxx^2 + syy^2 + szz^2) floored at ``p_floor``;
+* Jaumann terms (Bui, Fukagawa, Sako & Ohno 2008, Int. J. Numer. Anal. Meth. Geomech. 32, 1537, eq 6):
+  sigma += (w sigma - sigma w) dt;
+* a Drucker-Prager cone sqrt(J2) <= mu_m sqrt(3) p (sqrt(J2) = |tau| in pure shear, sqrt(3) p = P
+  for equal normal stresses, so in monotonic simple shear the stress follows the law exactly),
+  mu_m = max(F4(e_acc, rho), mu_ss): the law's hardening with its steady friction as a floor, so
+  the settled bed (e_acc = 0) does not start frictionless; radial return of the deviator (no
+  plastic volume change: the shear cell's dilatancy is not modelled), elastic inside the cone.
+  e_acc = sum sqrt(2 d_e':d_e') is the accumulated equivalent shear strain;
+* cohesionless tension cut-off: p <= 0 resets the intact stress to zero (Bui et al. 2008, 3.3).
+
+A law whose small-strain moduli are not usable (non-positive A1 or A4, A2 >= A1) falls back to
+robust secant values of the same law: the median of A1, A2 over the valid normal-strain range and
+the largest A4 over the valid shear-strain range; the run records which (``moduli_source``).
+
+``law.form = "mu_i"``: mu(I) rheology, elasto-viscoplastic
+------------------------------------------------------------
+The same elastic trial, Jaumann terms, cut-off and return as "elastoplastic", with the cone
+sqrt(J2) <= mu(I) p (Jop, Forterre & Pouliquen 2006, Nature 441, 727: |tau| = mu(I) p with
+|tau| = sqrt(J2)), mu(I) = mu_s + (mu_2 - mu_s) / (I0 / I + 1), I = gamma_dot d / sqrt(p / rho_p),
+gamma_dot = sqrt(2 D':D') (= |d gamma/dt| in simple shear), d the grain diameter, mu_s, mu_2, I0 from
+the law's "mu_i" section (the same DEM shear cell). This is the elasto-viscoplastic form of
+Dunatunga & Kamrin (2015, J. Fluid Mech. 779, 483): the pressure comes from the bed's compaction
+with the law's small-strain stiffness (bulk modulus (A1 + 2 A2)/3 of the moduli table), and the
+elastic response is what regularises the rheology at vanishing shear rate, where a purely viscous
+mu(I) fluid's viscosity mu p / gamma_dot diverges (regularised instead by a cap in Lagree, Staron &
+Popinet 2011, J. Fluid Mech. 686, 378, or Chauchat & Medale 2014, J. Fluid Mech. 751, 186); it keeps
+the explicit time step the sound speed's. The dilatancy law phi(I) is not imposed (phi follows
+from continuity).
 
 Collisional stress sigma_d: kinetic theory
 ------------------------------------------
@@ -80,12 +126,13 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from hybridgran.constitutive.kernels import law_elastic_moduli, law_mobilised_friction
+from hybridgran.constitutive.kernels import law_elastic_moduli, law_mobilised_friction, law_secant
 from hybridgran.jit import JIT
 
 SQRT3 = math.sqrt(3.0)
 PHI_MIN = 0.2  # continuity density floor: a particle never stands for material looser than this
 N_TABLE = 41
+ELASTOPLASTIC, PAPER, MU_I = 0, 1, 2  # QuasiStatic.form: the index in config.scene.LAW_FORMS
 
 
 class QuasiStatic(NamedTuple):
@@ -99,6 +146,14 @@ class QuasiStatic(NamedTuple):
     rho_particle: float
     table_rho0: float  # moduli table: first density and step, kg/m3
     table_drho: float
+    form: int = ELASTOPLASTIC  # ELASTOPLASTIC, PAPER or MU_I
+    mu_floor: float = 0.0  # elastoplastic: the steady friction under F4(e_acc)
+    diameter: float = 0.0  # mu_i: grain diameter d of I, m
+    mu_s: float = 0.0  # mu_i: mu(I) = mu_s + (mu_2 - mu_s) / (I0 / I + 1)
+    mu_2: float = 0.0
+    i0: float = 1.0
+    level_ref: float = 1.0  # paper: A1..A3 times (P0 / level_ref)^level_exp (Law.stress_level_factor)
+    level_exp: float = 0.0
 
 
 class Kinetic(NamedTuple):
@@ -139,6 +194,13 @@ def elastic_moduli_table(law, rho_lo, rho_hi, n=N_TABLE):
     return table, "secant fallback (median A1, A2; max A4 over the valid strain range)"
 
 
+def steady_friction(law, rho):
+    """mu_ss: the law's F4 at the data's largest shear strain at bulk density rho (clamped)."""
+    la = law.arrays
+    r = min(max(rho, la.rho_lo), la.rho_hi)
+    return float(law_mobilised_friction(la, la.e_max_shear, r))
+
+
 @numba.njit(**JIT)
 def moduli_at(table, qs, rho):
     """Linear interpolation of the moduli table at a (clamped) bulk density."""
@@ -160,9 +222,28 @@ def moduli_at(table, qs, rho):
 
 @numba.njit(**JIT)
 def mobilised_friction(law, e_acc, rho, qs):
-    """mu_m = F4(e_acc, rho) of the law (density clamped to the valid range), floored at 0."""
+    """mu_m = F4(e_acc, rho) of the law (density clamped to the valid range), floored at qs.mu_floor."""
     r = min(max(rho, qs.rho_lo), qs.rho_hi)
-    return max(law_mobilised_friction(law, e_acc, r), 0.0)
+    return max(law_mobilised_friction(law, e_acc, r), qs.mu_floor, 0.0)
+
+
+@numba.njit(**JIT)
+def friction_mu_i(shear_rate, p, qs):
+    """mu(I), I = gamma_dot d / sqrt(p / rho_p) (Jop et al. 2006); mu_2 where p = 0."""
+    if p <= 0.0:
+        return qs.mu_2
+    inertial = shear_rate * qs.diameter / math.sqrt(p / qs.rho_particle)
+    if inertial <= 0.0:
+        return qs.mu_s
+    return qs.mu_s + (qs.mu_2 - qs.mu_s) / (qs.i0 / inertial + 1.0)
+
+
+@numba.njit(**JIT)
+def cone_limit(p, e_acc, rho, shear_rate, law, qs):
+    """The largest sqrt(J2) at mean stress p: mu_m sqrt(3) p (elastoplastic) or mu(I) p (mu_i)."""
+    if qs.form == MU_I:
+        return friction_mu_i(shear_rate, p, qs) * p
+    return mobilised_friction(law, e_acc, rho, qs) * SQRT3 * p
 
 
 @numba.njit(**JIT)
@@ -198,10 +279,51 @@ def packing_factor(phi, qs):
 
 
 @numba.njit(**JIT)
-def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, strain, e_acc, rho, law, qs, table):
-    """Advance particle i's sigma_s (sig[i], 4), total strain (strain[i], 4: exx, eyy, ezz, gzx),
-    accumulated shear strain e_acc[i] and bulk density rho[i] by one step with velocity gradient
-    L = [[lxx, lxz], [lzx, lzz]] (L_ab = du_a/dx_b). Returns c^2 = max(A1, A4 P)/rho (m^2/s^2)."""
+def level_factor(s0, s1, s2, qs):
+    """Law.stress_level_factor at P0 = |(s0, s1, s2)|, the settled normal stresses."""
+    if qs.level_exp == 0.0:
+        return 1.0
+    p0 = max(math.sqrt(s0 * s0 + s1 * s1 + s2 * s2), 1e-3 * qs.level_ref)
+    return (p0 / qs.level_ref) ** qs.level_exp
+
+
+@numba.njit(**JIT)
+def branch_moduli(law, e_n, e_s, rho, unload_n, unload_s):
+    """(A1, A2, A3, A4, A5, A6) of the branch per scalar strain (see "paper"); the loading surface
+    where the unloading one is not a usable stiffness."""
+    a1 = law_secant(law, 0, e_n, rho, 0)
+    a2 = law_secant(law, 1, e_n, rho, 0)
+    if unload_n:
+        u1 = law_secant(law, 0, e_n, rho, 1)
+        u2 = law_secant(law, 1, e_n, rho, 1)
+        if u1 > 0.0 and u2 < u1:
+            a1, a2 = u1, u2
+    a3 = law_secant(law, 2, e_s, rho, 0)
+    a4 = law_secant(law, 3, e_s, rho, 0)
+    a5 = law_secant(law, 4, e_s, rho, 0)
+    a6 = law_secant(law, 5, e_s, rho, 0)
+    if unload_s:
+        u4 = law_secant(law, 3, e_s, rho, 1)
+        if u4 >= 0.0:
+            a3, a4 = law_secant(law, 2, e_s, rho, 1), u4
+            a5, a6 = law_secant(law, 4, e_s, rho, 1), law_secant(law, 5, e_s, rho, 1)
+    return a1, a2, a3, a4, a5, a6
+
+
+@numba.njit(**JIT)
+def new_density(rho, trace_l, dt, qs):
+    """Continuity over one step, floored at PHI_MIN."""
+    return max(rho * math.exp(-trace_l * dt), PHI_MIN * qs.rho_particle)
+
+
+@numba.njit(**JIT)
+def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, sig_int, sig0, strain, e_acc, rho, law, qs, table):
+    """Advance particle i's stresses (sig[i] = f(phi) sig_int[i], 4), strain (strain[i], 4: exx, eyy,
+    ezz, gzx), accumulated shear strain e_acc[i] and bulk density rho[i] by one step with velocity
+    gradient L = [[lxx, lxz], [lzx, lzz]] (L_ab = du_a/dx_b), in the form qs.form; sig0[i] is the
+    settled stress. Returns c^2 (m^2/s^2) from the law's stiffness."""
+    if qs.form == PAPER:
+        return _paper_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, sig_int, sig0, strain, e_acc, rho, law, qs)
     dxx = lxx
     dzz = lzz
     dxz = 0.5 * (lxz + lzx)
@@ -211,14 +333,10 @@ def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, strain, e_acc, rho, l
     d_g = -2.0 * dxz * dt
     rho_c = min(max(rho[i], qs.rho_lo), qs.rho_hi)
     a1, a2, a4 = moduli_at(table, qs, rho_c)
-    f_old = packing_factor(rho[i] / qs.rho_particle, qs)
-    a1 *= f_old
-    a2 *= f_old
-    a4 *= f_old
-    sx = sig[i, 0]
-    sy = sig[i, 1]
-    sz = sig[i, 2]
-    t = sig[i, 3]
+    sx = sig_int[i, 0]
+    sy = sig_int[i, 1]
+    sz = sig_int[i, 2]
+    t = sig_int[i, 3]
     p_norm = max(math.sqrt(sx * sx + sy * sy + sz * sz), qs.p_floor)
     nx = sx + a1 * d_exx + a2 * d_ezz + 2.0 * w * t * dt
     ny = sy + a2 * (d_exx + d_ezz)
@@ -231,30 +349,27 @@ def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, strain, e_acc, rho, l
     if p <= 0.0:
         nx = ny = nz = nt = 0.0
     else:
-        mu = mobilised_friction(law, e_new, rho_c, qs)
         ax = nx - p
         ay = ny - p
         az = nz - p
         q = math.sqrt(0.5 * (ax * ax + ay * ay + az * az) + nt * nt)
-        q_max = mu * SQRT3 * p
+        q_max = cone_limit(p, e_new, rho_c, math.sqrt(2.0 * de) / dt if dt > 0.0 else 0.0, law, qs)
         if q > q_max:
             r = q_max / q
             nx = p + r * ax
             ny = p + r * ay
             nz = p + r * az
             nt = r * nt
-    rho_new = max(rho[i] * math.exp(-(dxx + dzz) * dt), PHI_MIN * qs.rho_particle)
-    f_new = packing_factor(rho_new / qs.rho_particle, qs)
-    if f_new < f_old:
-        loss = f_new / f_old
-        nx *= loss
-        ny *= loss
-        nz *= loss
-        nt *= loss
-    sig[i, 0] = nx
-    sig[i, 1] = ny
-    sig[i, 2] = nz
-    sig[i, 3] = nt
+    rho_new = new_density(rho[i], dxx + dzz, dt, qs)
+    f = packing_factor(rho_new / qs.rho_particle, qs)
+    sig_int[i, 0] = nx
+    sig_int[i, 1] = ny
+    sig_int[i, 2] = nz
+    sig_int[i, 3] = nt
+    sig[i, 0] = f * nx
+    sig[i, 1] = f * ny
+    sig[i, 2] = f * nz
+    sig[i, 3] = f * nt
     strain[i, 0] += d_exx
     strain[i, 2] += d_ezz
     strain[i, 3] += d_g
@@ -265,11 +380,70 @@ def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, strain, e_acc, rho, l
 
 
 @numba.njit(**JIT)
-def quasi_static_update_3d(i, L, dt, sig, strain, e_acc, rho, law, qs, table):
-    """Quasi-3-D form of :func:`quasi_static_update_2d`: sig[i] and strain[i] are Voigt 6-vectors
-    (xx, yy, zz, xy, yz, zx; engineering shear strains), L[i] the 9 components of du_a/dx_b row by
-    row. The same elastic trial (the three shear moduli A4 P), Jaumann terms, Drucker-Prager cone
-    on mu_m = F4(e_acc, rho), tension cut-off and (phi/phi_c)^n loss. Returns c^2."""
+def _paper_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, sig_int, sig0, strain, e_acc, rho, law, qs):
+    """The "paper" form of :func:`quasi_static_update_2d` (module docstring)."""
+    dxz = 0.5 * (lxz + lzx)
+    w = 0.5 * (lxz - lzx)
+    exx, ezz, g = strain[i, 0], strain[i, 2], strain[i, 3]
+    en_old = math.sqrt(exx * exx + ezz * ezz)
+    es_old = abs(g)
+    # Jaumann-rotated accumulated strain (engineering shear g = 2 e_xz)
+    nxx = exx - lxx * dt + w * g * dt
+    nzz = ezz - lzz * dt - w * g * dt
+    ng = g - 2.0 * dxz * dt + 2.0 * w * (ezz - exx) * dt
+    e_n = math.sqrt(nxx * nxx + nzz * nzz)
+    e_s = abs(ng)
+    m = -(lxx + lzz) * dt / 3.0
+    de = (-lxx * dt - m) ** 2 + m * m + (-lzz * dt - m) ** 2 + 2.0 * (dxz * dt) ** 2
+    rho_new = new_density(rho[i], lxx + lzz, dt, qs)
+    rho_c = min(max(rho_new, qs.rho_lo), qs.rho_hi)
+    a1, a2, a3, a4, a5, a6 = branch_moduli(law, e_n, e_s, rho_c, e_n < en_old, e_s < es_old)
+    s0x, s0y, s0z = sig0[i, 0], sig0[i, 1], sig0[i, 2]
+    lv = level_factor(s0x, s0y, s0z, qs)
+    nx = s0x + lv * (a1 * nxx + a2 * nzz + a3 * ng)
+    ny = s0y + lv * a2 * (nxx + nzz)
+    nz = s0z + lv * (a1 * nzz + a2 * nxx + a3 * ng)
+    pn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    nt = sig0[i, 3] + a4 * ng * pn
+    if nx + ny + nz <= 0.0:  # cohesionless: no stress; the strain is kept
+        nx = ny = nz = nt = 0.0
+        pn = 0.0
+    f = packing_factor(rho_new / qs.rho_particle, qs)
+    sig_int[i, 0] = nx
+    sig_int[i, 1] = ny
+    sig_int[i, 2] = nz
+    sig_int[i, 3] = nt
+    sig[i, 0] = f * nx
+    sig[i, 1] = f * ny
+    sig[i, 2] = f * nz
+    sig[i, 3] = f * nt
+    strain[i, 0] = nxx
+    strain[i, 2] = nzz
+    strain[i, 3] = ng
+    e_acc[i] += math.sqrt(2.0 * de)
+    rho[i] = rho_new
+    return max(lv * a1, a4 * max(pn, qs.p_floor), 1e-300) / rho_c
+
+
+@numba.njit(**JIT)
+def _jaumann_6(w01, w12, w20, s00, s11, s22, s01, s12, s20):
+    """(W s - s W) of a symmetric tensor s (tensor shear components), W_01 = w01 etc."""
+    j00 = 2.0 * (w01 * s01 - w20 * s20)
+    j11 = 2.0 * (w12 * s12 - w01 * s01)
+    j22 = 2.0 * (w20 * s20 - w12 * s12)
+    j01 = w01 * (s11 - s00) + w12 * s20 - w20 * s12
+    j12 = w12 * (s22 - s11) + w20 * s01 - w01 * s20
+    j20 = w20 * (s00 - s22) + w01 * s12 - w12 * s01
+    return j00, j11, j22, j01, j12, j20
+
+
+@numba.njit(**JIT)
+def quasi_static_update_3d(i, L, dt, sig, sig_int, sig0, strain, e_acc, rho, law, qs, table):
+    """Quasi-3-D form of :func:`quasi_static_update_2d`: sig[i], sig_int[i], sig0[i] and strain[i] are
+    Voigt 6-vectors (xx, yy, zz, xy, yz, zx; engineering shear strains), L[i] the 9 components of
+    du_a/dx_b row by row. Returns c^2."""
+    if qs.form == PAPER:
+        return _paper_update_3d(i, L, dt, sig, sig_int, sig0, strain, e_acc, rho, law, qs)
     l00, l01, l02 = L[i, 0], L[i, 1], L[i, 2]
     l10, l11, l12 = L[i, 3], L[i, 4], L[i, 5]
     l20, l21, l22 = L[i, 6], L[i, 7], L[i, 8]
@@ -287,21 +461,11 @@ def quasi_static_update_3d(i, L, dt, sig, strain, e_acc, rho, law, qs, table):
     dg20 = -2.0 * d20 * dt
     rho_c = min(max(rho[i], qs.rho_lo), qs.rho_hi)
     a1, a2, a4 = moduli_at(table, qs, rho_c)
-    f_old = packing_factor(rho[i] / qs.rho_particle, qs)
-    a1 *= f_old
-    a2 *= f_old
-    a4 *= f_old
-    s00, s11, s22 = sig[i, 0], sig[i, 1], sig[i, 2]
-    s01, s12, s20 = sig[i, 3], sig[i, 4], sig[i, 5]
+    s00, s11, s22 = sig_int[i, 0], sig_int[i, 1], sig_int[i, 2]
+    s01, s12, s20 = sig_int[i, 3], sig_int[i, 4], sig_int[i, 5]
     p_norm = max(math.sqrt(s00 * s00 + s11 * s11 + s22 * s22), qs.p_floor)
     g = a4 * p_norm
-    # Jaumann terms (W sigma - sigma W) dt, W antisymmetric: W_10 = -w01, W_21 = -w12, W_02 = -w20
-    j00 = 2.0 * (w01 * s01 - w20 * s20)
-    j11 = 2.0 * (w12 * s12 - w01 * s01)
-    j22 = 2.0 * (w20 * s20 - w12 * s12)
-    j01 = w01 * (s11 - s00) + w12 * s20 - w20 * s12
-    j12 = w12 * (s22 - s11) + w20 * s01 - w01 * s20
-    j20 = w20 * (s00 - s22) + w01 * s12 - w12 * s01
+    j00, j11, j22, j01, j12, j20 = _jaumann_6(w01, w12, w20, s00, s11, s22, s01, s12, s20)
     n0 = s00 + a1 * de0 + a2 * (de1 + de2) + j00 * dt
     n1 = s11 + a1 * de1 + a2 * (de2 + de0) + j11 * dt
     n2 = s22 + a1 * de2 + a2 * (de0 + de1) + j22 * dt
@@ -315,12 +479,11 @@ def quasi_static_update_3d(i, L, dt, sig, strain, e_acc, rho, law, qs, table):
     if p <= 0.0:
         n0 = n1 = n2 = t01 = t12 = t20 = 0.0
     else:
-        mu = mobilised_friction(law, e_new, rho_c, qs)
         b0 = n0 - p
         b1 = n1 - p
         b2 = n2 - p
         q = math.sqrt(0.5 * (b0 * b0 + b1 * b1 + b2 * b2) + t01 * t01 + t12 * t12 + t20 * t20)
-        q_max = mu * SQRT3 * p
+        q_max = cone_limit(p, e_new, rho_c, math.sqrt(2.0 * de) / dt if dt > 0.0 else 0.0, law, qs)
         if q > q_max:
             r = q_max / q
             n0 = p + r * b0
@@ -329,22 +492,9 @@ def quasi_static_update_3d(i, L, dt, sig, strain, e_acc, rho, law, qs, table):
             t01 *= r
             t12 *= r
             t20 *= r
-    rho_new = max(rho[i] * math.exp(-(l00 + l11 + l22) * dt), PHI_MIN * qs.rho_particle)
-    f_new = packing_factor(rho_new / qs.rho_particle, qs)
-    if f_new < f_old:
-        loss = f_new / f_old
-        n0 *= loss
-        n1 *= loss
-        n2 *= loss
-        t01 *= loss
-        t12 *= loss
-        t20 *= loss
-    sig[i, 0] = n0
-    sig[i, 1] = n1
-    sig[i, 2] = n2
-    sig[i, 3] = t01
-    sig[i, 4] = t12
-    sig[i, 5] = t20
+    rho_new = new_density(rho[i], l00 + l11 + l22, dt, qs)
+    f = packing_factor(rho_new / qs.rho_particle, qs)
+    _store_6(sig_int, sig, i, f, n0, n1, n2, t01, t12, t20)
     strain[i, 0] += de0
     strain[i, 1] += de1
     strain[i, 2] += de2
@@ -355,3 +505,70 @@ def quasi_static_update_3d(i, L, dt, sig, strain, e_acc, rho, law, qs, table):
     rho[i] = rho_new
     p_new = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     return max(a1, a4 * max(p_new, qs.p_floor), 1e-300) / rho_c
+
+
+@numba.njit(**JIT)
+def _store_6(sig_int, sig, i, f, n0, n1, n2, t01, t12, t20):
+    """sig_int[i] = the intact stress, sig[i] = f times it."""
+    sig_int[i, 0] = n0
+    sig_int[i, 1] = n1
+    sig_int[i, 2] = n2
+    sig_int[i, 3] = t01
+    sig_int[i, 4] = t12
+    sig_int[i, 5] = t20
+    for k in range(6):
+        sig[i, k] = f * sig_int[i, k]
+
+
+@numba.njit(**JIT)
+def _paper_update_3d(i, L, dt, sig, sig_int, sig0, strain, e_acc, rho, law, qs):
+    """The "paper" form of :func:`quasi_static_update_3d` (module docstring)."""
+    l00, l01, l02 = L[i, 0], L[i, 1], L[i, 2]
+    l10, l11, l12 = L[i, 3], L[i, 4], L[i, 5]
+    l20, l21, l22 = L[i, 6], L[i, 7], L[i, 8]
+    d01 = 0.5 * (l01 + l10)
+    d12 = 0.5 * (l12 + l21)
+    d20 = 0.5 * (l20 + l02)
+    w01 = 0.5 * (l01 - l10)
+    w12 = 0.5 * (l12 - l21)
+    w20 = 0.5 * (l20 - l02)
+    e0, e1, e2 = strain[i, 0], strain[i, 1], strain[i, 2]
+    g01, g12, g20 = strain[i, 3], strain[i, 4], strain[i, 5]
+    en_old = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    es_old = math.sqrt(g01 * g01 + g12 * g12 + g20 * g20)
+    j00, j11, j22, j01, j12, j20 = _jaumann_6(w01, w12, w20, e0, e1, e2, 0.5 * g01, 0.5 * g12, 0.5 * g20)
+    e0 += (-l00 + j00) * dt
+    e1 += (-l11 + j11) * dt
+    e2 += (-l22 + j22) * dt
+    g01 += (-2.0 * d01 + 2.0 * j01) * dt
+    g12 += (-2.0 * d12 + 2.0 * j12) * dt
+    g20 += (-2.0 * d20 + 2.0 * j20) * dt
+    e_n = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    e_s = math.sqrt(g01 * g01 + g12 * g12 + g20 * g20)
+    m = (l00 + l11 + l22) / 3.0
+    de = ((l00 - m) ** 2 + (l11 - m) ** 2 + (l22 - m) ** 2 + 2.0 * (d01 * d01 + d12 * d12 + d20 * d20)) * dt * dt
+    rho_new = new_density(rho[i], l00 + l11 + l22, dt, qs)
+    rho_c = min(max(rho_new, qs.rho_lo), qs.rho_hi)
+    a1, a2, a3, a4, a5, a6 = branch_moduli(law, e_n, e_s, rho_c, e_n < en_old, e_s < es_old)
+    lv = level_factor(sig0[i, 0], sig0[i, 1], sig0[i, 2], qs)
+    n0 = sig0[i, 0] + lv * (a1 * e0 + a2 * (e1 + e2) + a3 * (g01 + g20))
+    n1 = sig0[i, 1] + lv * (a1 * e1 + a2 * (e0 + e2) + a3 * (g01 + g12))
+    n2 = sig0[i, 2] + lv * (a1 * e2 + a2 * (e0 + e1) + a3 * (g20 + g12))
+    pn = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    t01 = sig0[i, 3] + (a4 * g01 + a5 * g20 + a6 * g12) * pn
+    t12 = sig0[i, 4] + (a4 * g12 + a5 * g01 + a6 * g20) * pn
+    t20 = sig0[i, 5] + (a4 * g20 + a5 * g12 + a6 * g01) * pn
+    if n0 + n1 + n2 <= 0.0:  # cohesionless: no stress; the strain is kept
+        n0 = n1 = n2 = t01 = t12 = t20 = 0.0
+        pn = 0.0
+    f = packing_factor(rho_new / qs.rho_particle, qs)
+    _store_6(sig_int, sig, i, f, n0, n1, n2, t01, t12, t20)
+    strain[i, 0] = e0
+    strain[i, 1] = e1
+    strain[i, 2] = e2
+    strain[i, 3] = g01
+    strain[i, 4] = g12
+    strain[i, 5] = g20
+    e_acc[i] += math.sqrt(2.0 * de)
+    rho[i] = rho_new
+    return max(lv * a1, a4 * max(pn, qs.p_floor), 1e-300) / rho_c

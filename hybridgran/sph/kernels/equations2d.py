@@ -175,11 +175,13 @@ def velocity_gradient_2d(pos, vel, vol, active, nbr, nnb, h, grad):
 
 
 @numba.njit(**PARALLEL)
-def update_stress_2d(active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
-    """Per particle: sigma_s, strain, e_acc and rho by one step (see :mod:`constitutive`, which also
-    applies the (phi/phi_c)^n contact loss), then the momentum stress sigma_m = sigma_s [+ sigma_d
-    when ``kin`` is not None], the
-    artificial stress and the sound speed. ``kin=None`` compiles a kernel without kinetic theory.
+def update_stress_2d(
+    active, grad, dt, sig_s, sig_int, sig0, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
+):
+    """Per particle: sigma_s (= (phi/phi_c)^n times the intact sig_int), strain, e_acc and rho by one
+    step in the law form qs.form (see :mod:`constitutive`; sig0 the settled stress), then the momentum
+    stress sigma_m = sigma_s [+ sigma_d when ``kin`` is not None], the artificial stress and the
+    sound speed. ``kin=None`` compiles a kernel without kinetic theory.
     Returns the number of particles with a tensile principal stress (artificial stress on)."""
     n_art = 0
     for k_act in numba.prange(active.shape[0]):
@@ -188,7 +190,7 @@ def update_stress_2d(active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c,
         lxz = grad[i, 1]
         lzx = grad[i, 2]
         lzz = grad[i, 3]
-        c2 = quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig_s, strain, e_acc, rho, law, qs, table)
+        c2 = quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig_s, sig_int, sig0, strain, e_acc, rho, law, qs, table)
         c[i] = math.sqrt(c2)
         phi = rho[i] / qs.rho_particle
         mxx = sig_s[i, 0]

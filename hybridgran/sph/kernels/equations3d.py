@@ -255,14 +255,16 @@ def strain_rate_sq_3d(grad, i):
 
 
 @numba.njit(**PARALLEL)
-def update_stress_3d(active, grad, dt, sig_s, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art):
+def update_stress_3d(
+    active, grad, dt, sig_s, sig_int, sig0, strain, e_acc, rho, sig_m, art, c, law, qs, table, kin, eps_art
+):
     """As :func:`hybridgran.sph.kernels.equations2d.update_stress_2d` for the quasi-3-D arrays; the
     artificial stress from the in-plane (x-z) principal stresses. Returns the number of particles
     with the artificial stress on."""
     n_art = 0
     for k_act in numba.prange(active.shape[0]):
         i = active[k_act]
-        c2 = quasi_static_update_3d(i, grad, dt, sig_s, strain, e_acc, rho, law, qs, table)
+        c2 = quasi_static_update_3d(i, grad, dt, sig_s, sig_int, sig0, strain, e_acc, rho, law, qs, table)
         c[i] = math.sqrt(c2)
         for k in range(6):
             sig_m[i, k] = sig_s[i, k]
