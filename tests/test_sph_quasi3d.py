@@ -7,9 +7,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from lawforms import law_for
 
 from hybridgran.config.materials import load_materials
-from hybridgran.config.scene import load_scene
+from hybridgran.config.scene import LAW_FORMS, load_scene
 from hybridgran.constitutive.lawfile import Law
 from hybridgran.errors import InputError
 from hybridgran.sph.kernels import equations3d as eq3
@@ -279,9 +280,10 @@ def test_3d_update_equals_plane_strain_update_for_in_plane_motion():
     assert r3[0] == pytest.approx(r2[0], rel=1e-12) and a3[0] == pytest.approx(a2[0], rel=1e-12)
 
 
-def settled(mu_wall):
+def settled(mu_wall, form="elastoplastic"):
     run = Run(
-        load_scene("one-sided", BED),
+        load_scene("one-sided", {**BED, "law.form": form}),
+        law=law_for(form),
         materials=dataclasses.replace(load_materials(), wall_friction=mu_wall),
         progress=False,
     )
@@ -298,8 +300,9 @@ def interior(run, margin=3):
 
 
 @pytest.mark.needs_jit
-def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest():
-    run = settled(0.0)
+@pytest.mark.parametrize("form", LAW_FORMS)
+def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest(form):
+    run = settled(0.0, form)
     sel, z, top = interior(run)
     p = run.p
     ref = p.rho[: p.nf].mean() * run.setup.gravity * (top - z)
@@ -312,11 +315,12 @@ def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest():
 
 
 @pytest.mark.needs_jit
-def test_front_and_back_walls_give_janssen_screening():
+@pytest.mark.parametrize("form", LAW_FORMS)
+def test_front_and_back_walls_give_janssen_screening(form):
     """The wall friction acting on the mirrors' push screens the weight as in a silo:
     sigma_zz = rho g lam (1 - exp(-(H - z)/lam)), lam = W / (2 mu_w K), K = sigma_yy/sigma_zz
-    (Janssen 1895) -- nothing in the solver is written for this."""
-    run = settled(0.5)
+    (Janssen 1895; the bed starts in that state, the test checks that the mirrors' friction holds it)."""
+    run = settled(0.5, form)
     sel, z, top = interior(run, margin=2)
     p = run.p
     szz = p.sig_s[: p.nf, 2]

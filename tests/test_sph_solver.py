@@ -5,8 +5,9 @@ import json
 
 import numpy as np
 import pytest
+from lawforms import law_for
 
-from hybridgran.config.scene import load_scene
+from hybridgran.config.scene import LAW_FORMS, load_scene
 from hybridgran.errors import InstabilityError
 from hybridgran.io.files import read_csv
 from hybridgran.sph.kernels import equations2d as eq
@@ -25,8 +26,9 @@ SMALL_BED = {
 }
 
 
-def settled(drag):
-    run = Run(load_scene("one-sided", {**SMALL_BED, "physics.side_wall_friction": drag}), progress=False)
+def settled(drag, form="elastoplastic"):
+    scene = load_scene("one-sided", {**SMALL_BED, "physics.side_wall_friction": drag, "law.form": form})
+    run = Run(scene, law=law_for(form), progress=False)
     run.settle()
     return run
 
@@ -40,20 +42,25 @@ def interior(run, margin=3):
     return sel, z, top
 
 
-@pytest.fixture(scope="module")
-def bed():
-    return settled(False)
+@pytest.fixture(scope="module", params=LAW_FORMS)
+def bed(request):
+    return settled(False, request.param)
 
 
 def test_vertical_stress_is_the_weight_above(bed):
     """Without side-wall friction sigma_zz = rho g (H - z) within 15 % in the interior (3 spacings
-    from every boundary)."""
+    from every boundary), and the floor carries the bed's weight: the bottom row's sigma_zz plus the
+    half row below its centres, summed over the width, is the weight to 2 %."""
     sel, z, top = interior(bed)
     p = bed.p
     ref = p.rho[: p.nf].mean() * bed.setup.gravity * (top - z)
     err = np.abs(p.sig_s[: p.nf, 2] - ref)[sel] / ref[sel]
     assert sel.sum() > 50 and err.max() < 0.15
     assert np.mean(err) < 0.05
+    s = bed.setup.spacing
+    base = z < s
+    basal = (p.sig_s[: p.nf, 2][base] + p.rho[: p.nf][base] * bed.setup.gravity * 0.5 * s).sum() * s
+    assert basal == pytest.approx(p.mass[: p.nf].sum() * bed.setup.gravity, rel=0.02)
 
 
 def test_bed_stays_at_rest_and_conserves_mass(bed):
@@ -74,10 +81,12 @@ def test_bed_stays_at_rest_and_conserves_mass(bed):
     np.testing.assert_allclose(p.rho[: p.nf][sel], summ[sel], rtol=0.02)
 
 
-def test_side_wall_friction_gives_janssen_screening():
+@pytest.mark.parametrize("form", LAW_FORMS)
+def test_side_wall_friction_gives_janssen_screening(form):
     """With the front/back-wall drag the settled bed's vertical stress saturates as in a silo:
-    sigma_zz = rho g lam (1 - exp(-(H - z)/lam)), lam = W / (2 mu_w K), K = sigma_yy/sigma_zz."""
-    run = settled(True)
+    sigma_zz = rho g lam (1 - exp(-(H - z)/lam)), lam = W / (2 mu_w K), K = sigma_yy/sigma_zz
+    (the bed starts in that state; the test checks that the drag holds it)."""
+    run = settled(True, form)
     sel, z, top = interior(run, margin=2)
     p = run.p
     szz = p.sig_s[: p.nf, 2]

@@ -1,0 +1,22 @@
+"""The law each law.form runs with in the tests: the embedded law, and for "mu_i" a copy of it with
+a synthetic "mu_i" section (the embedded law has none yet) holding the glass-bead values of Jop,
+Forterre & Pouliquen (2006, Nature 441, 727): mu_s = tan 21 deg = 0.38, mu_2 = tan 32.76 deg = 0.64,
+I0 = 0.279. phi_max and b_phi are placeholders the SPH does not use."""
+
+import copy
+import functools
+
+from hybridgran.constitutive.lawfile import Law
+
+JOP_2006_GLASS_BEADS = {"form": "jop2006", "mu_s": 0.38, "mu_2": 0.64, "I0": 0.279, "phi_max": 0.6, "b_phi": 0.2}
+
+
+@functools.cache
+def law_with_mu_i():
+    data = copy.deepcopy(Law.load().data)
+    data["mu_i"] = dict(JOP_2006_GLASS_BEADS)
+    return Law(data, source="embedded law + Jop et al. 2006 mu(I)")
+
+
+def law_for(form):
+    return law_with_mu_i() if form == "mu_i" else Law.load()
