@@ -129,3 +129,19 @@ def test_summary_records_the_form_and_a_resume_refuses_another(tmp_path):
     run = Run(load_scene("one-sided", {**scene, "law.form": "elastoplastic"}), out_dir=tmp_path, progress=False)
     with pytest.raises(InputError, match="law.form = 'paper'"):
         run.restore_checkpoint()
+
+
+def test_a_summary_with_an_unknown_law_form_is_refused(tmp_path):
+    import json
+
+    from hybridgran.io.runfolder import SUMMARY_SCHEMA, _read_summary
+
+    base = {k: 1.0 for k in SUMMARY_SCHEMA} | {"engine": "sph", "scene": "s", "at_rest": True, "n_particles": 1}
+    base["n_steps"] = 1
+    path = tmp_path / "summary.json"
+    for bad, match in (({"law_form": "hypoplastic"}, "law_form"), ({"loose_fraction_at_rest": 1.5}, "loose")):
+        path.write_text(json.dumps(base | bad))
+        with pytest.raises(InputError, match=match):
+            _read_summary(path)
+    path.write_text(json.dumps(base | {"law_form": "mu_i", "loose_fraction_at_rest": 0.01}))
+    assert _read_summary(path)["law_form"] == "mu_i"

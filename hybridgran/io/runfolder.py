@@ -120,7 +120,19 @@ def _read_summary(path):
         _check_field(summary[key], kind, path, key)
     if summary["engine"] in DEM_ENGINES:
         _number(summary["grain_diameter_m"], path, "grain_diameter_m", positive=True)
+    _check_sph_fields(summary, path)
     return summary
+
+
+def _check_sph_fields(summary, path):
+    """law_form one of the scene's law forms; loose_fraction_at_rest null or a fraction."""
+    from hybridgran.config.scene import LAW_FORMS
+
+    if "law_form" in summary and summary["law_form"] not in LAW_FORMS:
+        raise InputError(f"{path}: law_form must be one of {', '.join(LAW_FORMS)}, got {summary['law_form']!r}")
+    loose = summary.get("loose_fraction_at_rest")
+    if loose is not None and not 0.0 <= _number(loose, path, "loose_fraction_at_rest") <= 1.0:
+        raise InputError(f"{path}: loose_fraction_at_rest must lie in [0, 1], got {loose!r}")
 
 
 def _check_field(value, kind, path, key):
