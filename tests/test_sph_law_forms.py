@@ -53,6 +53,22 @@ def test_paper_form_in_monotonic_shear_is_sigma0_plus_the_laws_eqs():
     assert abs(sig[0, 3]) / np.linalg.norm(sig[0, :3]) > 0.1  # the law's friction is mobilised
 
 
+def test_paper_strain_stops_at_the_datas_range_in_steady_shear():
+    """Sheared past the data's largest shear strain the stored strain stays there and tau/P is the
+    law's F4 at that strain (steady flow)."""
+    law = Law.load()
+    qs, table = quasi_static(law, form=PAPER)
+    sig, intact, strain = np.zeros((1, 4)), np.zeros((1, 4)), np.zeros((1, 4))
+    rho = np.array([1450.0])
+    for _ in range(1000):  # simple shear to gamma = 1
+        quasi_static_update_2d(0, 0.0, 0.5, 0.5, 0.0, 2e-3, sig, intact, SIG0, strain, np.zeros(1), rho,
+                               law.arrays, qs, table)  # fmt: skip
+    e_max = law.arrays.e_max_shear
+    assert strain[0, 3] == pytest.approx(-e_max, rel=1e-12)
+    f4 = law.coefficients(0.0, e_max, 1450.0)[0, 3] * e_max
+    assert abs(sig[0, 3]) / np.linalg.norm(sig[0, :3]) == pytest.approx(f4, rel=1e-10)
+
+
 def test_paper_strain_is_objective_under_a_rigid_rotation():
     """A spin only rotates the accumulated strain (Jaumann): its tensor invariants stay."""
     law = Law.load()

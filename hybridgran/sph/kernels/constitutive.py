@@ -47,14 +47,20 @@ stress, and F4 = tau/P there is the ratio to that total.
 Choices the paper leaves open, and why:
 * branch: per particle and step, A1, A2 from the unloading branch when e_n decreased in the step
   and A3..A6 from it when e_s decreased (the shear cell's own definition: loading while the scalar
-  strain grows). The fitted unloading surface is used only where it is a usable stiffness
-  (A1 > 0, A2 < A1, A4 >= 0); elsewhere the loading one, so a fit that turns over (the embedded
-  law's unloading fit does at its strain ends) cannot make a negative stiffness.
+  strain grows). The fitted unloading surface is used only where it is a usable stiffness that
+  carries no more than loading at the same strain (0 < A1u <= A1, 0 <= A2u < A1u; 0 <= A4u <= A4,
+  the unloading curve below the loading one as in any hysteresis loop); elsewhere the loading one,
+  so a fit that turns over cannot make a negative or runaway stiffness (the embedded law's
+  unloading fit gives A1 = -9.6e7 Pa and F4 = 6 at its smallest strains: it is never used).
+* strain range: the accumulated strain is capped at the data's largest scalar strains (its
+  direction kept): beyond them the cell is in steady flow, where the stress no longer depends on
+  strain, so further strain is flow, not stored strain; without the cap the Jaumann-accumulated
+  small-strain tensor of a flowing region grows to e_n ~ 5 in 0.15 s and its extrapolated stress
+  has no meaning.
 * reversal: no memory of the reversal point; the branches join at the same total strain (the
   secant form gives the stress from the strain directly), so a reversal may jump by the
   difference of the two surfaces there, which the law defines and the fit bounds.
-* strain reset: never. The secant form saturates (A ~ F/e) at large strain, so a strain of order 1
-  is a frictional plateau, not an unbounded stress.
+* strain reset: never (beyond the cap above); sigma0 stays the particle's settled stress.
 * out-of-plane shears: in 2-D plane strain txy = A5 gzx P and tyz = A6 gzx P do not act in the
   x-z momentum balance and are not stored; tzx = A4 gzx P.
 * no yield surface and no flow rule: the paper's law has none.
@@ -290,13 +296,13 @@ def level_factor(s0, s1, s2, qs):
 @numba.njit(**JIT)
 def branch_moduli(law, e_n, e_s, rho, unload_n, unload_s):
     """(A1, A2, A3, A4, A5, A6) of the branch per scalar strain (see "paper"); the loading surface
-    where the unloading one is not a usable stiffness."""
+    where the unloading one is not a usable stiffness (0 < A1u <= A1, 0 <= A2u < A1u; 0 <= A4u <= A4)."""
     a1 = law_secant(law, 0, e_n, rho, 0)
     a2 = law_secant(law, 1, e_n, rho, 0)
     if unload_n:
         u1 = law_secant(law, 0, e_n, rho, 1)
         u2 = law_secant(law, 1, e_n, rho, 1)
-        if u1 > 0.0 and u2 < u1:
+        if 0.0 < u1 <= a1 and 0.0 <= u2 < u1:
             a1, a2 = u1, u2
     a3 = law_secant(law, 2, e_s, rho, 0)
     a4 = law_secant(law, 3, e_s, rho, 0)
@@ -304,7 +310,7 @@ def branch_moduli(law, e_n, e_s, rho, unload_n, unload_s):
     a6 = law_secant(law, 5, e_s, rho, 0)
     if unload_s:
         u4 = law_secant(law, 3, e_s, rho, 1)
-        if u4 >= 0.0:
+        if 0.0 <= u4 <= a4:
             a3, a4 = law_secant(law, 2, e_s, rho, 1), u4
             a5, a6 = law_secant(law, 4, e_s, rho, 1), law_secant(law, 5, e_s, rho, 1)
     return a1, a2, a3, a4, a5, a6
@@ -393,6 +399,13 @@ def _paper_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, sig_int, sig0, strain, e_ac
     ng = g - 2.0 * dxz * dt + 2.0 * w * (ezz - exx) * dt
     e_n = math.sqrt(nxx * nxx + nzz * nzz)
     e_s = abs(ng)
+    if e_n > law.e_max_normal:  # beyond the data's strain range: steady flow, not stored strain
+        nxx *= law.e_max_normal / e_n
+        nzz *= law.e_max_normal / e_n
+        e_n = law.e_max_normal
+    if e_s > law.e_max_shear:
+        ng *= law.e_max_shear / e_s
+        e_s = law.e_max_shear
     m = -(lxx + lzz) * dt / 3.0
     de = (-lxx * dt - m) ** 2 + m * m + (-lzz * dt - m) ** 2 + 2.0 * (dxz * dt) ** 2
     rho_new = new_density(rho[i], lxx + lzz, dt, qs)
@@ -545,6 +558,12 @@ def _paper_update_3d(i, L, dt, sig, sig_int, sig0, strain, e_acc, rho, law, qs):
     g20 += (-2.0 * d20 + 2.0 * j20) * dt
     e_n = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     e_s = math.sqrt(g01 * g01 + g12 * g12 + g20 * g20)
+    if e_n > law.e_max_normal:  # beyond the data's strain range: steady flow, not stored strain
+        r = law.e_max_normal / e_n
+        e0, e1, e2, e_n = e0 * r, e1 * r, e2 * r, law.e_max_normal
+    if e_s > law.e_max_shear:
+        r = law.e_max_shear / e_s
+        g01, g12, g20, e_s = g01 * r, g12 * r, g20 * r, law.e_max_shear
     m = (l00 + l11 + l22) / 3.0
     de = ((l00 - m) ** 2 + (l11 - m) ** 2 + (l22 - m) ** 2 + 2.0 * (d01 * d01 + d12 * d12 + d20 * d20)) * dt * dt
     rho_new = new_density(rho[i], l00 + l11 + l22, dt, qs)
