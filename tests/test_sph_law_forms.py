@@ -15,6 +15,7 @@ from hybridgran.sph.kernels.constitutive import (
     MU_I,
     PAPER,
     QuasiStatic,
+    branch_moduli,
     elastic_moduli_table,
     quasi_static_update_2d,
     quasi_static_update_3d,
@@ -161,3 +162,21 @@ def test_a_summary_with_an_unknown_law_form_is_refused(tmp_path):
             _read_summary(path)
     path.write_text(json.dumps(base | {"law_form": "mu_i", "loose_fraction_at_rest": 0.01}))
     assert _read_summary(path)["law_form"] == "mu_i"
+
+
+def test_paper_shear_block_is_positive_definite_where_the_fit_is_not():
+    """Over the law's shear-strain range the form's A5, A6 satisfy |A5| + |A6| <= A4: the fit's own
+    values where they already do, else scaled down in proportion (the embedded law's secants at the
+    smallest shear strains have A5 ~ A6 ~ 2.5 A4)."""
+    law = Law.load()
+    la = law.arrays
+    for e_s in np.geomspace(la.e_min_shear, la.e_max_shear, 9):
+        for rho in (la.rho_lo, la.rho_hi):
+            raw = law.coefficients(1e-3, e_s, rho)[0]
+            a = np.array(branch_moduli(la, 1e-3, e_s, rho, False, False))
+            np.testing.assert_allclose(a[:4], raw[:4], rtol=1e-12)
+            if abs(raw[4]) + abs(raw[5]) <= raw[3]:
+                np.testing.assert_allclose(a[4:], raw[4:], rtol=1e-12)
+            else:
+                assert abs(a[4]) + abs(a[5]) == pytest.approx(a[3], rel=1e-12)
+                np.testing.assert_allclose(a[4:], raw[4:] * a[3] / (abs(raw[4]) + abs(raw[5])), rtol=1e-12)

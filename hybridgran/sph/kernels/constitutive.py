@@ -60,6 +60,12 @@ Choices the paper leaves open, and why:
 * reversal: no memory of the reversal point; the branches join at the same total strain (the
   secant form gives the stress from the strain directly), so a reversal may jump by the
   difference of the two surfaces there, which the law defines and the fit bounds.
+* shear couplings: the shear block of eqs 4-6, [[A4, A5, A6], [A6, A4, A5], [A5, A6, A4]] (times
+  P), is kept positive definite by scaling A5, A6 down to |A5| + |A6| <= A4 (diagonal dominance)
+  where the fit exceeds it. The embedded law's secants at the smallest shear strains have
+  A5 ~ A6 ~ 2.5 A4 (163, 161 against 66 at 2e-4), an indefinite block: a shear mode of negative
+  stiffness that grows without bound (the quasi-3-D paper bed blew up at 0.25 s); in 2-D plane
+  strain A5, A6 do not act.
 * strain reset: never (beyond the cap above); sigma0 stays the particle's settled stress.
 * out-of-plane shears: in 2-D plane strain txy = A5 gzx P and tyz = A6 gzx P do not act in the
   x-z momentum balance and are not stored; tzx = A4 gzx P.
@@ -313,6 +319,11 @@ def branch_moduli(law, e_n, e_s, rho, unload_n, unload_s):
         if 0.0 <= u4 <= a4:
             a3, a4 = law_secant(law, 2, e_s, rho, 1), u4
             a5, a6 = law_secant(law, 4, e_s, rho, 1), law_secant(law, 5, e_s, rho, 1)
+    coupling = abs(a5) + abs(a6)
+    if coupling > a4:  # keep the shear block positive definite (module docstring)
+        r = max(a4, 0.0) / coupling
+        a5 *= r
+        a6 *= r
     return a1, a2, a3, a4, a5, a6
 
 
