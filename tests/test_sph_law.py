@@ -69,10 +69,11 @@ def test_moduli_table_is_usable_and_interpolated(law):
     assert moduli_at(table, qs, 1e9) == pytest.approx(tuple(table[-1]))
 
 
-def shear(law, gamma_end, n=4000, p0=1000.0, rho=1500.0):
+def shear(law, gamma_end, n=4000, p0=1000.0, rho=1500.0, mu_floor=0.0):
     """Drive one particle through pure shear (no spin) from an isotropic state; return the
     history (gamma, tau, p)."""
     qs, table = quasi_static(law)
+    qs = qs._replace(mu_floor=mu_floor)
     sig = np.array([[p0, p0, p0, 0.0]])
     strain = np.zeros((1, 4))
     e_acc = np.zeros(1)
@@ -99,6 +100,21 @@ def test_monotonic_shear_follows_the_law(law):
         ratio_law = ref[5] / np.linalg.norm(ref[:3])
         assert tau / (math.sqrt(3) * p) == pytest.approx(ratio_law, rel=2e-3)
     assert e_acc[0] == pytest.approx(0.3, rel=1e-9)
+
+
+def test_friction_floor_caps_the_shear_at_the_steady_friction(law):
+    """With the steady friction as the floor (law.form = "elastoplastic" as run) tau / P rises on
+    the elastic line A4 P gamma to mu_ss and holds there while F4 is below it."""
+    mu_ss = steady_friction(law, 1500.0)
+    hist, sig, e_acc, rho = shear(law, 0.1, mu_floor=mu_ss)
+    qs, table = quasi_static(law)
+    a4 = moduli_at(table, qs, 1500.0)[2]
+    ratio = hist[:, 1] / (math.sqrt(3) * hist[:, 2])
+    elastic = hist[:, 0] < 0.9 * mu_ss / a4
+    np.testing.assert_allclose(ratio[elastic], a4 * hist[elastic, 0], rtol=1e-6)
+    for g, r in zip(hist[~elastic][::200, 0], ratio[~elastic][::200], strict=True):
+        if g > 1.1 * mu_ss / a4:
+            assert r == pytest.approx(max(mu_ss, mobilised_friction(law.arrays, g, 1500.0, qs)), rel=1e-9)
 
 
 def test_unloading_is_elastic(law):

@@ -80,10 +80,16 @@ Choices the paper leaves open, and why:
 * Jaumann terms (Bui, Fukagawa, Sako & Ohno 2008, Int. J. Numer. Anal. Meth. Geomech. 32, 1537, eq 6):
   sigma += (w sigma - sigma w) dt;
 * a Drucker-Prager cone sqrt(J2) <= mu_m sqrt(3) p (sqrt(J2) = |tau| in pure shear, sqrt(3) p = P
-  for equal normal stresses, so in monotonic simple shear the stress follows the law exactly),
-  mu_m = max(F4(e_acc, rho), mu_ss): the law's hardening with its steady friction as a floor, so
-  the settled bed (e_acc = 0) does not start frictionless; radial return of the deviator (no
-  plastic volume change: the shear cell's dilatancy is not modelled), elastic inside the cone.
+  for equal normal stresses), mu_m = max(F4(e_acc, rho), mu_ss): the law's hardening with its
+  steady friction as a floor. Without a floor the settled bed (e_acc = 0) starts frictionless
+  (F4(0) = 0), and F4 at the data's smallest shear strain (0.005-0.013 for the embedded law) is
+  below the 0.16 that the K0 state mobilises in this measure ((1 - K0)/(1 + 2 K0)), so the settled
+  state would be returned to isotropy at the first step. With the floor the form is a
+  Drucker-Prager cone of the law's steady friction (as Bui et al. 2008, with a constant friction
+  angle) wherever F4 has not hardened past it, and the law's F4 beyond; the floor gives up the
+  law's hardening branch in monotonic shear (the elastic line A4 P gamma reaches mu_ss first).
+  Radial return of the deviator (no plastic volume change: the shear cell's dilatancy is not
+  modelled), elastic inside the cone.
   e_acc = sum sqrt(2 d_e':d_e') is the accumulated equivalent shear strain;
 * cohesionless tension cut-off: p <= 0 resets the intact stress to zero (Bui et al. 2008, 3.3).
 
