@@ -144,8 +144,8 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from hybridgran.constitutive.kernels import law_elastic_moduli, law_mobilised_friction, law_secant
-from hybridgran.jit import JIT
+from hybridgran.constitutive.kernels import law_elastic_moduli, law_mobilised_friction
+from hybridgran.jit import JIT, STRICT  # STRICT: the law's sums keep IEEE expm1 (constitutive.kernels)
 
 SQRT3 = math.sqrt(3.0)
 PHI_MIN = 0.2  # continuity density floor: a particle never stands for material looser than this
@@ -305,26 +305,62 @@ def level_factor(s0, s1, s2, qs):
     return (p0 / qs.level_ref) ** qs.level_exp
 
 
+@numba.njit(**STRICT)
+def _density_weight(law, rho):
+    """t of the law's density interpolation (as :func:`hybridgran.constitutive.kernels.law_secant`)."""
+    r = min(max(rho, law.rho_lo), law.rho_hi)
+    return (r - law.rho_lo) / (law.rho_hi - law.rho_lo) if law.rho_hi > law.rho_lo else 0.5
+
+
+@numba.njit(**STRICT)
+def _normal_secants(law, e, t, branch):
+    """(A1, A2) of ``branch`` at normal strain e: law_secant's sums, the basis evaluated once."""
+    c = law.coef[branch]
+    scales = law.scales[0]
+    a1 = 0.0
+    a2 = 0.0
+    for i in range(scales.shape[0]):
+        x = e / scales[i]
+        phi = -math.expm1(-x) / e if x > 1e-12 else 1.0 / scales[i]
+        a1 += phi * (c[0, i, 0] * (1.0 - t) + c[0, i, 1] * t)
+        a2 += phi * (c[1, i, 0] * (1.0 - t) + c[1, i, 1] * t)
+    return a1, a2
+
+
+@numba.njit(**STRICT)
+def _shear_secants(law, e, t, branch):
+    """(A3, A4, A5, A6) of ``branch`` at shear strain e, the basis evaluated once."""
+    c = law.coef[branch]
+    scales = law.scales[1]
+    a3 = 0.0
+    a4 = 0.0
+    a5 = 0.0
+    a6 = 0.0
+    for i in range(scales.shape[0]):
+        x = e / scales[i]
+        phi = -math.expm1(-x) / e if x > 1e-12 else 1.0 / scales[i]
+        a3 += phi * (c[2, i, 0] * (1.0 - t) + c[2, i, 1] * t)
+        a4 += phi * (c[3, i, 0] * (1.0 - t) + c[3, i, 1] * t)
+        a5 += phi * (c[4, i, 0] * (1.0 - t) + c[4, i, 1] * t)
+        a6 += phi * (c[5, i, 0] * (1.0 - t) + c[5, i, 1] * t)
+    return a3, a4, a5, a6
+
+
 @numba.njit(**JIT)
 def branch_moduli(law, e_n, e_s, rho, unload_n, unload_s):
     """(A1, A2, A3, A4, A5, A6) of the branch per scalar strain (see "paper"); the loading surface
     where the unloading one is not a usable stiffness (0 < A1u <= A1, 0 <= A2u < A1u; 0 <= A4u <= A4)."""
-    a1 = law_secant(law, 0, e_n, rho, 0)
-    a2 = law_secant(law, 1, e_n, rho, 0)
+    t = _density_weight(law, rho)
+    a1, a2 = _normal_secants(law, e_n, t, 0)
     if unload_n:
-        u1 = law_secant(law, 0, e_n, rho, 1)
-        u2 = law_secant(law, 1, e_n, rho, 1)
+        u1, u2 = _normal_secants(law, e_n, t, 1)
         if 0.0 < u1 <= a1 and 0.0 <= u2 < u1:
             a1, a2 = u1, u2
-    a3 = law_secant(law, 2, e_s, rho, 0)
-    a4 = law_secant(law, 3, e_s, rho, 0)
-    a5 = law_secant(law, 4, e_s, rho, 0)
-    a6 = law_secant(law, 5, e_s, rho, 0)
+    a3, a4, a5, a6 = _shear_secants(law, e_s, t, 0)
     if unload_s:
-        u4 = law_secant(law, 3, e_s, rho, 1)
+        u3, u4, u5, u6 = _shear_secants(law, e_s, t, 1)
         if 0.0 <= u4 <= a4:
-            a3, a4 = law_secant(law, 2, e_s, rho, 1), u4
-            a5, a6 = law_secant(law, 4, e_s, rho, 1), law_secant(law, 5, e_s, rho, 1)
+            a3, a4, a5, a6 = u3, u4, u5, u6
     coupling = abs(a5) + abs(a6)
     if coupling > a4:  # keep the shear block positive definite (module docstring)
         r = max(a4, 0.0) / coupling
