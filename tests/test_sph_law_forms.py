@@ -2,6 +2,7 @@
 the Law object, objectivity, the 2-D/3-D agreement, mu(I) against its formula, and their contract
 (scene key, summary, resume, a law without mu_i)."""
 
+import copy
 import math
 
 import numpy as np
@@ -21,6 +22,7 @@ from hybridgran.sph.kernels.constitutive import (
     quasi_static_update_3d,
 )
 from hybridgran.sph.run import Run
+from hybridgran.sph.state import form_scalars
 
 SIG0 = np.array([[600.0, 600.0, 1000.0, 0.0]])  # a settled K0 = 0.6 state, Pa
 
@@ -32,18 +34,27 @@ def quasi_static(law, **form):
 
 
 def paper_stress_2d(law, strain4, rho):
-    """sigma0 + eqs 1-6 of the Law object (numpy) for a 2-D strain (exx, eyy, ezz, gzx), loading."""
+    """sigma0 + eqs 1-6 of the Law object (numpy) for a 2-D strain (exx, eyy, ezz, gzx), loading;
+    A1..A3 times Law.stress_level_factor at P0 = |sigma0 normals|."""
     e = np.array([strain4[0], 0.0, strain4[2], 0.0, 0.0, strain4[3]])
     a = law.coefficients(np.linalg.norm(e[:3]), abs(e[5]), rho)[0]
+    a[:3] *= law.stress_level_factor(np.linalg.norm(SIG0[0, :3]))
     n = SIG0[0, :3] + np.array(
         [a[0] * e[0] + a[1] * e[2] + a[2] * e[5], a[1] * (e[0] + e[2]), a[0] * e[2] + a[1] * e[0] + a[2] * e[5]]
     )
     return np.array([*n, a[3] * e[5] * np.linalg.norm(n)])  # fmt: skip
 
 
-def test_paper_form_in_monotonic_shear_is_sigma0_plus_the_laws_eqs():
-    law = Law.load()
-    qs, table = quasi_static(law, form=PAPER)
+def law_with_stress_level():
+    data = copy.deepcopy(Law.load().data)
+    data["stress_level"] = {"reference_Pa": 500.0, "exponent": 0.5}  # a synthetic section: A1..A3 x 1.6
+    return Law(data)
+
+
+@pytest.mark.parametrize("law", [Law.load(), law_with_stress_level()], ids=["paper law", "stress level"])
+def test_paper_form_in_monotonic_shear_is_sigma0_plus_the_laws_eqs(law):
+    level = form_scalars("paper", law, 1500.0, 1e-3)
+    qs, table = quasi_static(law, **level)
     sig, intact, strain = np.zeros((1, 4)), np.zeros((1, 4)), np.zeros((1, 4))
     rho = np.array([1450.0])
     for _ in range(500):  # pure shear with a little compaction, no spin
