@@ -7,9 +7,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from lawforms import law_for
 
 from hybridgran.config.materials import load_materials
-from hybridgran.config.scene import load_scene
+from hybridgran.config.scene import LAW_FORMS, load_scene
 from hybridgran.constitutive.lawfile import Law
 from hybridgran.errors import InputError
 from hybridgran.sph.kernels import equations3d as eq3
@@ -267,9 +268,11 @@ def test_3d_update_equals_plane_strain_update_for_in_plane_motion():
     s2[0, :3] = s3[0, :3] = [300.0, 250.0, 400.0]
     for _ in range(200):
         lxx, lxz, lzx, lzz = rng.normal(0, 2.0, 4)
-        c2 = quasi_static_update_2d(0, lxx, lxz, lzx, lzz, 1e-4, s2, e2, r2, a2, law.arrays, qs, table)
+        c2 = quasi_static_update_2d(
+            0, lxx, lxz, lzx, lzz, 1e-4, s2, s2, np.zeros((1, 4)), e2, r2, a2, law.arrays, qs, table
+        )
         L = np.array([[lxx, 0, lxz, 0, 0, 0, lzx, 0, lzz]])
-        c3 = quasi_static_update_3d(0, L, 1e-4, s3, e3, r3, a3, law.arrays, qs, table)
+        c3 = quasi_static_update_3d(0, L, 1e-4, s3, s3, np.zeros((1, 6)), e3, r3, a3, law.arrays, qs, table)
         assert c3 == pytest.approx(c2, rel=1e-12)
     np.testing.assert_allclose(s3[0, [0, 1, 2, 5]], s2[0], rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(s3[0, 3:5], 0.0, atol=1e-12)
@@ -277,9 +280,10 @@ def test_3d_update_equals_plane_strain_update_for_in_plane_motion():
     assert r3[0] == pytest.approx(r2[0], rel=1e-12) and a3[0] == pytest.approx(a2[0], rel=1e-12)
 
 
-def settled(mu_wall):
+def settled(mu_wall, form="elastoplastic"):
     run = Run(
-        load_scene("one-sided", BED),
+        load_scene("one-sided", {**BED, "law.form": form}),
+        law=law_for(form),
         materials=dataclasses.replace(load_materials(), wall_friction=mu_wall),
         progress=False,
     )
@@ -296,8 +300,9 @@ def interior(run, margin=3):
 
 
 @pytest.mark.needs_jit
-def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest():
-    run = settled(0.0)
+@pytest.mark.parametrize("form", LAW_FORMS)
+def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest(form):
+    run = settled(0.0, form)
     sel, z, top = interior(run)
     p = run.p
     ref = p.rho[: p.nf].mean() * run.setup.gravity * (top - z)
@@ -310,11 +315,12 @@ def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest():
 
 
 @pytest.mark.needs_jit
-def test_front_and_back_walls_give_janssen_screening():
+@pytest.mark.parametrize("form", LAW_FORMS)
+def test_front_and_back_walls_give_janssen_screening(form):
     """The wall friction acting on the mirrors' push screens the weight as in a silo:
     sigma_zz = rho g lam (1 - exp(-(H - z)/lam)), lam = W / (2 mu_w K), K = sigma_yy/sigma_zz
-    (Janssen 1895) -- nothing in the solver is written for this."""
-    run = settled(0.5)
+    (Janssen 1895; the bed starts in that state, the test checks that the mirrors' friction holds it)."""
+    run = settled(0.5, form)
     sel, z, top = interior(run, margin=2)
     p = run.p
     szz = p.sig_s[: p.nf, 2]
