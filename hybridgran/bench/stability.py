@@ -10,10 +10,9 @@ every case classified as
   within the case's timeout (a hang; the case's process group is killed).
 
 Each case is a child process (``hybridgran collapse``), so a hang or a hard crash is contained. The
-cases are independent and are mapped over Dask's distributed scheduler when ``dask.distributed`` is
-importable (a local cluster, or any cluster given by its address, so a sweep scales past one
-machine; the output folder must then be on a shared filesystem), else over a
-``concurrent.futures.ProcessPoolExecutor``.
+cases are independent and run through :mod:`hybridgran.sweep` (a Dask cluster given by its address,
+so a sweep scales past one machine, the output folder then on a shared filesystem; a Dask local
+cluster; or a process pool).
 
 The stability margin of the default time-step rule: for every group of cases that differ only in
 the safety factor, the largest factor that is stable with every smaller tested factor stable too;
@@ -210,41 +209,12 @@ def _run_packed(args):
 
 
 def map_cases(cases, scene, root, workers=2, law_path=None, scheduler=None):
-    """Run every case; returns (rows in the order of ``cases``, name of the scheduler used).
+    """Run every case through :func:`hybridgran.sweep.map_cases`; returns (rows in the order of
+    ``cases``, name of the scheduler used). scheduler: None, 'pool' or a Dask scheduler address."""
+    from hybridgran import sweep
 
-    scheduler: None (Dask local cluster if importable, else a process pool), 'pool', or the address of
-    a running Dask scheduler ('tcp://host:8786')."""
     jobs = [(case, scene, str(root), law_path) for case in cases]
-    if scheduler != "pool":
-        try:
-            from dask.distributed import Client, LocalCluster
-        except ImportError:
-            client = None
-        else:
-            if scheduler:
-                client, cluster = Client(scheduler), None
-            else:
-                cluster = LocalCluster(
-                    n_workers=max(1, workers),
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=None,
-                    silence_logs=40,
-                )
-                client = Client(cluster)
-            try:
-                futures = client.map(_run_packed, jobs, pure=False)
-                rows = client.gather(futures)
-            finally:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
-            return rows, ("dask.distributed " + (scheduler or f"LocalCluster({max(1, workers)} workers)"))
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        rows = list(pool.map(_run_packed, jobs))
-    return rows, f"concurrent.futures.ProcessPoolExecutor({max(1, workers)})"
+    return sweep.map_cases(_run_packed, jobs, workers=workers, scheduler=scheduler)
 
 
 def stability_margin(rows, default_dt):

@@ -210,6 +210,7 @@ def run_crosscheck(
     materials=None,
     nprocs=1,
     progress=None,
+    hostfile=None,
 ):
     """Run the DEM collapse of ``scene`` in ``engine`` ('lammps' or 'liggghts') and write the shared
     collapse outputs (summary.json, profiles.csv, VTU series, figures, packing_grid.npz) to
@@ -219,39 +220,62 @@ def run_crosscheck(
     overrides: ``{'section.key': value}`` or ``['section.key=value', ...]`` on top of the preset;
     materials: a :class:`~hybridgran.config.materials.Materials`, a TOML path or None (glass beads);
     progress: ``progress(stage, t_s)`` while the engine runs (stage 'settling' or 'collapse', t_s the
-    simulated time of the stage).
+    simulated time of the stage); hostfile: the MPI host file the ``nprocs`` ranks are placed by.
     """
-    dem_engine = engines.get(engine)
-    scene = resolve_scene(scene, preset, overrides)
-    if not isinstance(materials, Materials):
-        materials = load_materials(materials)
-    check_buildable(scene, materials)
-    dem_engine.require()
-    deck = engines.deck_path(dem_engine.deck_name)
-    out_dir = output_folder(out_dir)
-    run_dir = out_dir / "dem"
-    for old in [*run_dir.glob("dump.*.txt"), out_dir / "summary.json"]:
-        old.unlink(missing_ok=True)  # no summary.json in out_dir until this run has finished
-    variables = deck_variables(scene, materials, engine)
-    dt = float(variables["dt"])
-    outputs = CollapseOutputs(out_dir, run_dir, scene, materials, engine, dt)
+    run = CrosscheckRun(engine, scene, preset, overrides, out_dir, materials)
+    run.clear()
+    outputs = run.outputs()
 
     def engine_progress(step):
         outputs.poll()
         if progress is not None:
-            stage = "collapse" if (run_dir / "dump.settled.txt").is_file() else "settling"
-            progress(stage, step * dt)
+            stage = "collapse" if (run.run_dir / "dump.settled.txt").is_file() else "settling"
+            progress(stage, step * run.dt)
 
-    wall_time = dem_engine.run(deck, variables, run_dir, ranks=int(nprocs), progress=engine_progress)
-    return outputs.finish(
-        wall_time=wall_time,
-        version=dem_engine.version(),
-        preset=preset,
-        nprocs=nprocs,
-        deck=deck,
-        deck_parameters=engines.deck_parameters(run_dir / dem_engine.log_name),
-        contact_model=engines.contact_model(engine, variables, run_dir / dem_engine.log_name),
+    wall_time = run.engine.run(
+        run.deck, run.variables, run.run_dir, ranks=int(nprocs), hostfile=hostfile, progress=engine_progress
     )
+    return run.finish(outputs, wall_time, nprocs)
+
+
+class CrosscheckRun:
+    """One cross-check's inputs resolved: the engine, the scene as the preset runs it, the materials,
+    the deck and its ``-var`` values, the output folders. :func:`run_crosscheck` runs it here; a batch
+    script (:mod:`hybridgran.dem.batch`) runs the deck elsewhere and :meth:`finish` reads its dumps."""
+
+    def __init__(self, engine, scene="one-sided", preset="quick", overrides=None, out_dir="crosscheck", materials=None):
+        self.engine = engines.get(engine)
+        self.preset = preset
+        self.scene = resolve_scene(scene, preset, overrides)
+        self.materials = materials if isinstance(materials, Materials) else load_materials(materials)
+        check_buildable(self.scene, self.materials)
+        self.engine.require()
+        self.deck = engines.deck_path(self.engine.deck_name)
+        self.out_dir = output_folder(out_dir)
+        self.run_dir = self.out_dir / "dem"
+        self.variables = deck_variables(self.scene, self.materials, engine)
+        self.dt = float(self.variables["dt"])
+
+    def clear(self):
+        """No dumps of an earlier run, and no summary.json in out_dir until this run has finished."""
+        for old in [*self.run_dir.glob("dump.*.txt"), self.out_dir / "summary.json"]:
+            old.unlink(missing_ok=True)
+
+    def outputs(self):
+        return CollapseOutputs(self.out_dir, self.run_dir, self.scene, self.materials, self.engine.name, self.dt)
+
+    def finish(self, outputs, wall_time, nprocs):
+        """The outputs from the dumps in run_dir (all of them not yet fed) and summary.json."""
+        log = self.run_dir / self.engine.log_name
+        return outputs.finish(
+            wall_time=wall_time,
+            version=self.engine.version(),
+            preset=self.preset,
+            nprocs=nprocs,
+            deck=self.deck,
+            deck_parameters=engines.deck_parameters(log),
+            contact_model=engines.contact_model(self.engine.name, self.variables, log),
+        )
 
 
 def _frame_step(path):

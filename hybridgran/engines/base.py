@@ -1,5 +1,5 @@
 """What every engine shares: the command line ``exe -in deck -log log -var k v ...`` (under the
-engine's own mpirun for several ranks), the run that follows the log's thermo steps, and the
+engine's own mpirun for several ranks or a host file), the run that follows the log's thermo steps, and the
 deck's ERROR line when it fails."""
 
 import os
@@ -33,8 +33,9 @@ class Engine:
     def version(self):
         """The engine's version string, or None."""
 
-    def launcher(self, ranks):
-        """The MPI launcher's command-line prefix for ``ranks`` processes."""
+    def launcher(self, ranks, hostfile=None):
+        """The MPI launcher's command-line prefix for ``ranks`` processes, placed on the hosts that
+        ``hostfile`` lists (the launcher's own host-file format) when one is given."""
         raise NotImplementedError
 
     def screen(self, workdir):
@@ -46,18 +47,23 @@ class Engine:
             raise EngineError(self.missing)
         return self.executable()
 
-    def command(self, deck, variables, *, ranks=1):
-        """``exe -in deck -log log_name [options] -var k v ...``, under the launcher when ``ranks > 1``."""
+    def command(self, deck, variables, *, ranks=1, hostfile=None):
+        """``exe -in deck -log log_name [options] -var k v ...``, under the launcher when ``ranks > 1``
+        or a ``hostfile`` is given."""
         cmd = [self.require(), "-in", str(Path(deck).resolve()), "-log", self.log_name, *self.options]
         for key, value in variables.items():
             cmd += ["-var", key, str(value)]
-        return [*self.launcher(int(ranks)), *cmd] if ranks > 1 else cmd
+        if ranks > 1 or hostfile:
+            hostfile = None if hostfile is None else str(Path(hostfile).resolve())
+            return [*self.launcher(int(ranks), hostfile), *cmd]
+        return cmd
 
-    def run(self, deck, variables, workdir, *, ranks=1, progress=None):
-        """Run ``deck`` with ``variables`` in ``workdir``. ``progress(step)`` is called as thermo lines
-        appear in the log. Returns the wall time in s. A missing engine or a failed run raises
-        :class:`EngineError` (a failed run names the deck's ERROR line: lost atoms, bad input, ...)."""
-        cmd = self.command(deck, variables, ranks=ranks)
+    def run(self, deck, variables, workdir, *, ranks=1, hostfile=None, progress=None):
+        """Run ``deck`` with ``variables`` in ``workdir`` (``ranks`` MPI processes, on the hosts of
+        ``hostfile`` when given). ``progress(step)`` is called as thermo lines appear in the log.
+        Returns the wall time in s. A missing engine or a failed run raises :class:`EngineError` (a
+        failed run names the deck's ERROR line: lost atoms, bad input, ...)."""
+        cmd = self.command(deck, variables, ranks=ranks, hostfile=hostfile)
         workdir = Path(workdir)
         workdir.mkdir(parents=True, exist_ok=True)
         log = workdir / self.log_name

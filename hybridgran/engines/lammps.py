@@ -36,11 +36,12 @@ class Lammps(Engine):
         except importlib.metadata.PackageNotFoundError:
             return None
 
-    def launcher(self, ranks):
+    def launcher(self, ranks, hostfile=None):
         mpirun = _venv_bin("mpirun")
         if mpirun is None:
             raise EngineError("mpich 'mpirun' not found beside the LAMMPS wheel: pip install 'lammps[mpi]'")
-        return [mpirun, "-np", str(ranks)]
+        hosts = ["-f", hostfile] if hostfile else []  # mpich (Hydra): one 'host[:ranks]' a line
+        return [mpirun, *hosts, "-np", str(ranks)]
 
 
 ENGINE = Lammps()

@@ -72,13 +72,14 @@ class Liggghts(Engine):
         exe = self.executable()
         return None if exe is None else _banner_version(exe)
 
-    def launcher(self, ranks):
+    def launcher(self, ranks, hostfile=None):
         if not Path(OPENMPI_MPIRUN).is_file():
             raise EngineError(
                 f"{OPENMPI_MPIRUN} (OpenMPI, which liggghts is built with) not found: "
                 "apt-get install openmpi-bin, or run with --np 1"
             )
-        return [OPENMPI_MPIRUN, "--allow-run-as-root", "--oversubscribe", "-np", str(ranks)]
+        hosts = ["--hostfile", hostfile] if hostfile else []  # OpenMPI: 'host slots=N' a line
+        return [OPENMPI_MPIRUN, "--allow-run-as-root", "--oversubscribe", *hosts, "-np", str(ranks)]
 
     def screen(self, workdir):
         return Path(workdir) / "screen.liggghts"  # long contact-model notices
