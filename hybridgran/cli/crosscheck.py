@@ -6,8 +6,8 @@ import sys
 import time
 
 from hybridgran import engines
-from hybridgran.cli.options import add_np, add_out, add_runner_options, add_set, plain
-from hybridgran.dem import collapse
+from hybridgran.cli.options import add_hostfile, add_np, add_out, add_runner_options, add_set, plain
+from hybridgran.dem import batch, collapse
 from hybridgran.io import runlog
 from hybridgran.io.console import quiet_wanted
 
@@ -35,6 +35,20 @@ def handler(args):
         inputs.update({f"deck variable {k}": v for k, v in variables.items()})
         estimates.print_dry_run("crosscheck", inputs, estimates.dem(scene, args.np))
         return 0
+    if args.write_batch:
+        path = batch.write_slurm(
+            args.engine,
+            args.scene,
+            args.preset,
+            args.set or None,
+            args.out,
+            materials=args.materials,
+            nprocs=args.np,
+            hostfile=args.hostfile,
+            tasks_per_node=args.tasks_per_node,
+        )
+        print(f"{path}: submit with 'sbatch {path}' (or run it with bash)")
+        return 0
     runlog.log_values(dict(scene.values), "scene")
     quiet = quiet_wanted()
     with runlog.stage(f"DEM collapse ({args.engine})"):
@@ -46,6 +60,7 @@ def handler(args):
             args.out,
             materials=args.materials,
             nprocs=args.np,
+            hostfile=args.hostfile,
             progress=None if quiet else _progress_printer(args.engine),
         )
     runlog.log_values(summary)
@@ -84,6 +99,20 @@ def add_cli(subparsers):
     add_set(p, "dem.grain_diameter_m=1.5e-3")
     p.add_argument("--materials", default=None, help="materials TOML (default: glass beads)")
     add_np(p)
+    add_hostfile(p)
+    p.add_argument(
+        "--write-batch",
+        choices=("slurm",),
+        default=None,
+        help="write OUT/crosscheck.slurm (a batch script that runs this cross-check; bash runs it too) and run nothing",
+    )
+    p.add_argument(
+        "--tasks-per-node",
+        type=int,
+        default=batch.TASKS_PER_NODE,
+        metavar="N",
+        help="with --write-batch: MPI ranks a node",
+    )
     add_out(p, "crosscheck")
     add_runner_options(p)
     p.set_defaults(func=handler, run_log=True)

@@ -55,13 +55,23 @@ def sph(scene):
     }
 
 
+def dem_grains(scene):
+    """Grains of the DEM cross-check's column of ``scene`` (the preset resolved), at :data:`DEM_PACKING`."""
+    d = scene.dem["grain_diameter_m"]
+    return DEM_PACKING * scene.width_m * scene.height_m * scene.depth_m / (math.pi * d**3 / 6)
+
+
+def dem_wall_s(scene, np_ranks):
+    """Estimated wall time (s, at most: the run stops at rest) of a DEM cross-check of ``scene``."""
+    d = scene.dem["grain_diameter_m"]
+    # wall time ~ grains x steps; steps ~ t_end / dt with dt ~ d (fixed stiffness and density)
+    wall = DEM_QUICK_WALL_S * dem_grains(scene) / DEM_QUICK_GRAINS * (DEM_QUICK_D_M / d)
+    return wall * scene.dem["t_end_s"] / DEM_QUICK_T_END_S / max(np_ranks, 1)
+
+
 def dem(scene, np_ranks):
     """Estimated grains and wall time of a DEM cross-check of ``scene`` (the preset resolved)."""
-    d = scene.dem["grain_diameter_m"]
-    grains = DEM_PACKING * scene.width_m * scene.height_m * scene.depth_m / (math.pi * d**3 / 6)
-    # wall time ~ grains x steps; steps ~ t_end / dt with dt ~ d (fixed stiffness and density)
-    wall = DEM_QUICK_WALL_S * grains / DEM_QUICK_GRAINS * (DEM_QUICK_D_M / d)
-    wall *= scene.dem["t_end_s"] / DEM_QUICK_T_END_S / max(np_ranks, 1)
+    grains, wall = dem_grains(scene), dem_wall_s(scene, np_ranks)
     return {
         "grains": round(grains),
         "memory": "not measured",

@@ -3,6 +3,7 @@
 * ``--out DIR``: where every command that writes files writes them, by default ``hybridgran_COMMAND``
   in the current folder;
 * ``--np N``: MPI ranks of each DEM engine run (LAMMPS, LIGGGHTS); the SPH solver has none;
+* ``--hostfile FILE``: the MPI host file those ranks are placed by (the engine's mpirun's format);
 * ``--jobs N``: cases run side by side, as separate processes;
 * ``--quiet``: no progress bars or progress lines (results, warnings and errors still print);
 * ``--dry-run``: on every command that runs a simulation, print the effective inputs and the
@@ -45,8 +46,20 @@ def add_out(parser, command, what="output folder"):
     )
 
 
-def add_np(parser):
-    parser.add_argument("--np", type=int, default=1, metavar="N", help="MPI ranks of each DEM engine run (default 1)")
+def add_np(parser, default=1):
+    parser.add_argument(
+        "--np", type=int, default=default, metavar="N", help=f"MPI ranks of each DEM engine run (default {default})"
+    )
+
+
+def add_hostfile(parser):
+    parser.add_argument(
+        "--hostfile",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="MPI host file the DEM ranks are placed by (mpich: 'host:ranks' a line; OpenMPI: 'host slots=N')",
+    )
 
 
 def add_jobs(parser, cases, default=1):
