@@ -8,12 +8,12 @@ import sys
 import warnings
 
 from hybridgran import __version__
-from hybridgran.cli import bench, calibrate, collapse, crosscheck, law, postprocess, report, run
+from hybridgran.cli import bench, calibrate, collapse, crosscheck, law, postprocess, report, run, validate
 from hybridgran.errors import HybridgranError, HybridgranWarning, InputError
 from hybridgran.io import console, runlog
 from hybridgran.io.files import output_folder
 
-COMMANDS = (run, calibrate, postprocess, collapse, crosscheck, report, bench, law)
+COMMANDS = (run, calibrate, postprocess, collapse, crosscheck, report, bench, law, validate)
 
 
 def build_parser():

@@ -1,0 +1,108 @@
+"""``hybridgran validate``: the reference's extrapolation, the law forms read from the scene schema, the
+content hash of the cases, and validation.json's contract on a tiny bed (a 16 x 12 mm column: three
+DEM grain sizes of 2-2.5 mm, about 50-100 grains, and the SPH at 2 mm spacing; seconds, plus the
+SPH's first compilation)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hybridgran import validation
+from hybridgran.cli import main
+from hybridgran.config.materials import load_materials
+from hybridgran.config.scene import SCHEMA
+from hybridgran.config.schema import Field
+from hybridgran.dem import collapse
+
+TINY = {
+    "column.width_m": 0.016,
+    "column.height_m": 0.012,
+    "domain.length_m": 0.06,
+    "dem.t_end_s": 0.3,
+    "sph.spacing_m": 2e-3,
+    "sph.t_end_s": 0.3,
+    "output.vtu": False,
+    "output.figures": False,
+}
+TINY_PRESET = validation.Preset("quick", ("one-sided",), (2.5e-3, 2.25e-3, 2.0e-3), overrides=TINY)
+
+
+def test_extrapolation_of_a_line_is_exact_and_its_uncertainty_the_distance():
+    d = np.array([2.0e-3, 1.5e-3, 1.0e-3])
+    q, unc = validation.extrapolate(d, 0.05 + 12.0 * d, 2e-4)
+    assert q == pytest.approx(0.05 + 12.0 * 2e-4, rel=1e-12)
+    # a line through the points: no fit error, so the uncertainty is how far it was extrapolated
+    assert unc == pytest.approx(12.0 * (1.0e-3 - 2e-4), rel=1e-9)
+    # scatter about the line adds the fit's standard error
+    _, noisy = validation.extrapolate(d, 0.05 + 12.0 * d + np.array([1e-3, -2e-3, 1e-3]), 2e-4)
+    assert noisy > unc
+
+
+def test_law_forms_are_read_from_the_scene_schema(monkeypatch):
+    assert validation.law_forms() == (
+        (validation.DEFAULT_LAW_FORM,) if "law.form" not in SCHEMA else tuple(SCHEMA["law.form"].choices)
+    )
+    monkeypatch.setitem(SCHEMA, "law.form", Field(str, "one", choices=("one", "two")))
+    assert validation.law_forms() == ("one", "two")
+    cases = validation.build_cases(TINY_PRESET, "out")
+    sph = [c for c in cases if c["engine"] == "sph"]
+    assert [c["overrides"]["law.form"] for c in sph] == ["one", "two"] and len({c["hash"] for c in sph}) == 2
+
+
+def test_case_hash_follows_the_scene_materials_and_law(tmp_path):
+    base = validation.build_cases(TINY_PRESET, "out")
+    assert base == validation.build_cases(TINY_PRESET, "out")
+    other = tmp_path / "beads.toml"
+    text = open(load_materials().source).read().replace("friction = 0.5", "friction = 0.4")
+    other.write_text(text)
+    changed = validation.build_cases(TINY_PRESET, "out", materials=other)
+    assert all(a["hash"] != b["hash"] for a, b in zip(base, changed))
+    law = tmp_path / "law.json"
+    law.write_text(open(validation.default_law_path()).read() + "\n")
+    relaw = validation.build_cases(TINY_PRESET, "out", law=law)
+    assert [a["hash"] == b["hash"] for a, b in zip(base, relaw)] == [c["engine"] != "sph" for c in base]
+
+
+@pytest.mark.lammps
+def test_validation_json_contract_on_a_tiny_bed(tmp_path):
+    result = validation.validate(TINY_PRESET, tmp_path, log=lambda *a: None)
+    saved = json.loads((tmp_path / "validation.json").read_text())
+    assert {"rows", "reference", "cost_ratio"} <= set(saved) and (tmp_path / "validation.html").is_file()
+    rows = saved["rows"]
+    assert [r["engine"] for r in rows] == ["lammps"] * 3 + ["sph"] * len(validation.law_forms())
+    assert all(tuple(r) == validation.ROW_KEYS for r in rows)
+    ref = saved["reference"]
+    for key in ("initial_width_m", "initial_height_m", "runout_m", "final_height_m", "angle_of_repose_deg"):
+        assert key in ref
+    assert ref["initial_width_m"] == pytest.approx(0.016) and ref["runout_m"] > ref["initial_width_m"]
+    assert ref["target_grain_diameter_m"] == pytest.approx(0.005 / 25)
+    # every error is the row's measure against the reference's, and the finest DEM is the profiles' source
+    for r in rows:
+        if r["runout_m"] is not None:
+            assert r["runout_m"] == pytest.approx(ref["runout_m"] * (1 + r["err_runout_rel"]), rel=1e-9)
+    finest = min(rows[:3], key=lambda r: r["grain_diameter_m"])
+    assert finest["err_profile_l2_final"] == 0.0 and finest["err_profile_l2_t0.05"] == 0.0
+    sph = rows[3]
+    nx, nz = collapse.resolve_scene("one-sided", "quick", {**TINY, "dem.grain_diameter_m": 2e-3}).lattice
+    assert sph["n_particles"] == nx * nz * 3 and sph["spacing_m"] == 2e-3 and sph["grain_diameter_m"] is None
+    cost = saved["cost_ratio"]
+    assert cost["dem_grain_diameter_m"] == 2.0e-3
+    assert cost["ratio"] == pytest.approx(finest["wall_time_s"] / sph["wall_time_s"], rel=1e-9)
+    # the full-resolution estimate: the paper bed's grains at 200 um, counted here independently
+    full = saved["full_resolution_cost"]
+    v_grain = math.pi / 6 * 2e-4**3 * (1 + 1.5 * load_materials().size_spread ** 2)
+    assert full["grains"] == pytest.approx(collapse.ASSUMED_PACKING * 0.080 * 0.059 * 0.005 / v_grain, rel=1e-3)
+    assert full["core_hours"] == pytest.approx(full["core_s_per_grain_step"] * full["grains"] * full["steps"] / 3600)
+    # a second run finds every case by its hash and reruns none
+    again = validation.validate(TINY_PRESET, tmp_path, log=lambda *a: None)
+    assert all(c["reused"] for c in again["cases"]) and not any(c["reused"] for c in result["cases"])
+    assert json.loads((tmp_path / "validation.json").read_text())["rows"] == rows
+
+
+def test_cli_dry_run_lists_the_cases(tmp_path, capsys):
+    assert main(["validate", "--preset", "quick", "--dry-run", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("lammps one-sided") == len(validation.PRESETS["quick"].diameters)
+    assert "sph one-sided" in out and not (tmp_path / "validation.json").exists()
