@@ -27,7 +27,7 @@ def test_help_texts_carry_no_sphinx_markup(command, capsys):
     assert "``" not in text and ":mod:" not in text and ":func:" not in text
 
 
-SIMULATIONS = {"run", "calibrate", "collapse", "crosscheck", "bench"}  # the commands that run a simulation
+SIMULATIONS = {"run", "calibrate", "collapse", "crosscheck", "bench", "validate"}  # the commands that run a simulation
 
 
 def leaf_parsers(parser=None, name=()):

@@ -156,16 +156,16 @@ def code_version():
     return {"git_commit": commit, "solver_or_scene_modified": dirty}
 
 
-def run_all(jobs_list, jobs=1):
-    if jobs > 1:
-        try:
-            import dask
-        except ImportError:
-            jobs = 1
-    if jobs <= 1:
-        return [run_one(*args, **kw) for args, kw in jobs_list]
-    tasks = [dask.delayed(run_one)(*args, **kw) for args, kw in jobs_list]
-    return list(dask.compute(*tasks, scheduler="processes", num_workers=jobs))
+def _run_packed(job):
+    args, kw = job
+    return run_one(*args, **kw)
+
+
+def run_all(jobs_list, jobs=1, scheduler=None):
+    """Every run through hybridgran.sweep (in process, a process pool, or a Dask cluster)."""
+    from hybridgran import sweep
+
+    return sweep.map_cases(_run_packed, jobs_list, workers=jobs, scheduler=scheduler)[0]
 
 
 def fitted_exponents(rows):
@@ -323,7 +323,8 @@ def main(argv=None):
         metavar="A:SPACING_M",
         help="convergence reruns in every series (default 0.5:s/1.5 3:s/1.5 3:s/2, s = --spacing)",
     )
-    parser.add_argument("--jobs", type=int, default=1, help="parallel runs (Dask processes, if installed)")
+    parser.add_argument("--jobs", type=int, default=1, help="parallel runs (hybridgran.sweep)")
+    parser.add_argument("--scheduler", help="a Dask scheduler address, or 'pool' for a process pool")
     parser.add_argument(
         "--set",
         action="append",
@@ -354,7 +355,7 @@ def main(argv=None):
     jobs = [((a, s, spacing, t_end, args.out), kw) for s in series for a in args.aspect]
     jobs += [((a, s, ds, t_end, args.out), {**kw, "role": "convergence"}) for s in series for a, ds in checks]
     code = code_version()
-    rows = run_all(jobs, args.jobs)
+    rows = run_all(jobs, args.jobs, args.scheduler)
     code["changed_during_run"] = code_version() != code
     out = Path(args.out)
     write_csv(out / "aspect_ratio.csv", {k: [r[k] for r in rows] for k in rows[0]})

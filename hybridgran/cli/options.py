@@ -46,10 +46,8 @@ def add_out(parser, command, what="output folder"):
     )
 
 
-def add_np(parser, default=1):
-    parser.add_argument(
-        "--np", type=int, default=default, metavar="N", help=f"MPI ranks of each DEM engine run (default {default})"
-    )
+def add_np(parser):
+    parser.add_argument("--np", type=int, default=1, metavar="N", help="MPI ranks of each DEM engine run (default 1)")
 
 
 def add_hostfile(parser):

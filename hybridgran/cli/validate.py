@@ -21,7 +21,7 @@ def add_cli(subparsers):
     p.add_argument("--preset", default="quick", choices=sorted(validation.PRESETS))
     p.add_argument("--law", default=None, help="law JSON of the SPH runs (default: the embedded law)")
     p.add_argument("--materials", default=None, help="materials TOML (default: glass beads)")
-    add_np(p, default=2)
+    add_np(p)
     add_hostfile(p)
     add_jobs(p, "cases")
     p.add_argument(
