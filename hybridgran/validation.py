@@ -254,6 +254,23 @@ def reference(dem_runs, channel_depth_m):
     return out
 
 
+def against_experiments(ref):
+    """The reference deposit against the published scalings at its aspect ratio and the paper's angle."""
+    from hybridgran.column.experiments import PAPER_ANGLE_OF_REPOSE_DEG, final_height_scaling, runout_scaling
+
+    l0, h0 = ref["initial_width_m"], ref["initial_height_m"]
+    a = h0 / l0
+    return {
+        "aspect_ratio": a,
+        "runout_norm": (ref["runout_m"] - l0) / l0,
+        "runout_norm_lube2005": runout_scaling(a)[0],
+        "runout_norm_lajeunesse2005": runout_scaling(a, "lajeunesse2005")[0],
+        "final_height_norm": ref["final_height_m"] / l0,
+        "final_height_norm_lube2005": final_height_scaling(a)[0],
+        "angle_minus_paper_deg": ref["angle_of_repose_deg"] - PAPER_ANGLE_OF_REPOSE_DEG,
+    }
+
+
 def profile_at(run, t):
     """(x, h) of ``run`` at the output time nearest ``t``; the final profile when ``t`` is past its end."""
     times = run.times
@@ -343,6 +360,14 @@ def cost_ratio(rows, scene):
     }
 
 
+FULL_RESOLUTION_ASSUMPTIONS = (
+    "c = wall time x ranks / (grains x steps, settling and collapse), measured on each DEM run; the full bed's "
+    "grains at the decks' packing; dt proportional to d (a fraction of the Rayleigh time); the simulated time of "
+    "the largest run scaled by sqrt(H0 ratio) (the collapse's free-fall time); c of the largest run; perfect "
+    "parallel scaling across ranks (measured here on one machine only)"
+)
+
+
 def full_resolution_cost(dem_summaries, scene="one-sided", materials=None, d=FULL_RESOLUTION_D_M):
     """The DEM of the full bed of ``scene`` at the beads' size, from the runs' core-seconds per grain-step.
 
@@ -387,7 +412,7 @@ def full_resolution_cost(dem_summaries, scene="one-sided", materials=None, d=FUL
         "core_s_per_grain_step_range": [min(per_grain_step), max(per_grain_step)],
         "core_hours": core_s / 3600.0,
         "wall_hours": {str(n): core_s / 3600.0 / n for n in (2, 64, 256, 1024)},
-        "assumptions": full_resolution_cost.__doc__.split("\n\n", 1)[1].strip(),
+        "assumptions": FULL_RESOLUTION_ASSUMPTIONS,
         "measured": measured,
     }
 
@@ -414,7 +439,7 @@ MATERIAL_CONSTANTS = {
     "wall_friction": "materials file",
     "rolling_friction": "a stand-in for bead shape, not a measured property (materials file)",
     "rolling_reference_stress_Pa": "stated assumption: the middle of the bed's stresses (materials file)",
-    "size_spread": "materials file: polydispersity that keeps the DEM packing from crystallising",
+    "size_spread": "materials file",
 }
 
 
@@ -477,6 +502,7 @@ def validate(
         depth = collapse.resolve_scene(sources[name], spec.dem_preset, spec.overrides).depth_m
         ref_runs[name] = min(dem_runs, key=lambda r: r.summary["grain_diameter_m"])
         references[name] = reference(dem_runs, depth)
+        references[name]["experiments"] = against_experiments(references[name])
     rows = [row(c, r, errors(r, references[c["scene_name"]], ref_runs[c["scene_name"]])) for c, r in zip(cases, runs)]
     first = cases[0]["scene_name"]
     dem_summaries = [r.summary for c, r in zip(cases, runs) if c["engine"] == REFERENCE_ENGINE]

@@ -78,6 +78,7 @@ def test_validation_json_contract_on_a_tiny_bed(tmp_path):
         assert key in ref
     assert ref["initial_width_m"] == pytest.approx(0.016) and ref["runout_m"] > ref["initial_width_m"]
     assert ref["target_grain_diameter_m"] == pytest.approx(0.005 / 25)
+    assert ref["experiments"]["runout_norm"] == pytest.approx((ref["runout_m"] - 0.016) / 0.016, rel=1e-3)
     # every error is the row's measure against the reference's, and the finest DEM is the profiles' source
     for r in rows:
         if r["runout_m"] is not None:
@@ -106,3 +107,20 @@ def test_cli_dry_run_lists_the_cases(tmp_path, capsys):
     out = capsys.readouterr().out
     assert out.count("lammps one-sided") == len(validation.PRESETS["quick"].diameters)
     assert "sph one-sided" in out and not (tmp_path / "validation.json").exists()
+
+
+def test_validate_hands_the_hostfile_and_ranks_to_every_dem_run(tmp_path, monkeypatch):
+    seen = []
+
+    def fake_crosscheck(engine, scene, preset, overrides, out_dir, **kw):
+        seen.append((engine, overrides["dem.grain_diameter_m"], kw["nprocs"], kw["hostfile"]))
+        raise RuntimeError("stop here")  # only the hand-over is tested
+
+    monkeypatch.setattr(collapse, "run_crosscheck", fake_crosscheck)
+    hosts = tmp_path / "hosts"
+    cases = validation.build_cases(TINY_PRESET, tmp_path, nprocs=4, hostfile=hosts)
+    dem = [c for c in cases if c["engine"] == "lammps"]
+    for case in dem:
+        with pytest.raises(RuntimeError, match="stop here"):
+            validation.run_case(case)
+    assert seen == [("lammps", d, 4, str(hosts)) for d in TINY_PRESET.diameters]

@@ -81,7 +81,15 @@ def _rows_html(rows):
 def _reference_html(ref):
     scale = {"runout_m": 1e3, "final_height_m": 1e3, "angle_of_repose_deg": 1.0}
     rows = [(k, _fmt(ref[k], s), _fmt(ref["uncertainty"][k], s), ref["method"][k]) for k, s in scale.items()]
-    return (
+    x = ref["experiments"]
+    versus = (
+        f"<p>Against experiment (a = {_fmt(x['aspect_ratio'])}): (L∞ − L0)/L0 = {_fmt(x['runout_norm'])} "
+        f"(Lube et al. 2005: {_fmt(x['runout_norm_lube2005'])}; Lajeunesse et al. 2005, unconfirmed: "
+        f"{_fmt(x['runout_norm_lajeunesse2005'])}), H∞/L0 = {_fmt(x['final_height_norm'])} (Lube 2005: "
+        f"{_fmt(x['final_height_norm_lube2005'])}), angle − the paper's 25° = "
+        f"{_fmt(x['angle_minus_paper_deg'], digits=2)}°.</p>"
+    )
+    return versus + (
         f"<p>{_e(ref['scene'])}: finest DEM {_fmt(ref['finest_grain_diameter_m'], 1e3)} mm grains; target "
         f"{_fmt(ref['target_grain_diameter_m'], 1e3)} mm (channel/grain {_fmt(ref['channel_to_grain_ratio'])}); "
         "profiles from the finest run. Lengths in mm.</p>" + _table(("measure", "value", "uncertainty", "how"), rows)
