@@ -96,3 +96,16 @@ def test_written_batch_script_runs_with_two_ranks_under_bash(tmp_path):
     lammps_atoms = int(engines.read_status(out / "dem" / "collapse.txt")["atoms"])
     assert summary["n_particles"] == summary["n_particles_final"] == lammps_atoms
     assert 0 < summary["wall_time_s"] < 300 and summary["runout_m"] > summary["initial_width_m"]
+
+
+@pytest.mark.lammps
+def test_lammps_runs_on_the_ranks_of_a_host_file(tmp_path):
+    hosts = tmp_path / "hosts"
+    hosts.write_text("localhost:2\n")  # mpich's format: host:ranks
+    out = tmp_path / "run"
+    argv = ["crosscheck", "--engine", "lammps", "--np", "2", "--hostfile", str(hosts), "--set", *TINY]
+    assert main([*argv, "--out", str(out), "--quiet"]) == 0
+    assert re.search(r"Loop time of \S+ on 2 procs", (out / "dem" / "log.lammps").read_text())
+    assert read_json(out / "summary.json")["n_particles"] == int(
+        engines.read_status(out / "dem" / "collapse.txt")["atoms"]
+    )
