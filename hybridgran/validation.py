@@ -41,6 +41,7 @@ import numpy as np
 
 from hybridgran import __version__
 from hybridgran.config.materials import load_materials
+from hybridgran.config.scene import SCHEMA
 from hybridgran.constitutive.lawfile import default_law_path
 from hybridgran.dem import collapse
 from hybridgran.io.files import output_folder, write_json
@@ -97,7 +98,7 @@ PRESETS = {
     # the cross-check's quick bed (half size, 5 mm channel): 1.75-1.25 mm grains, 2.9-4 across the
     # channel (2 mm grains jam between the front and back walls, hybridgran/dem/collapse.py)
     "quick": Preset("quick", ("one-sided",), (1.75e-3, 1.5e-3, 1.25e-3)),
-    # the paper bed, both collapses, down to 7 grains across the channel (about 80,000 grains)
+    # the paper bed, both collapses, down to 7 grains across the channel (about 71,000 grains)
     "full": Preset("full", ("one-sided", "two-sided"), (1.25e-3, 1.0e-3, 0.85e-3, 0.7e-3)),
 }
 
@@ -106,8 +107,6 @@ PRESETS = {
 def law_forms():
     """The SPH law forms: the choices of the scene key ``law.form`` (its default alone if it has no
     choices), or :data:`DEFAULT_LAW_FORM` while the schema has no such key."""
-    from hybridgran.config.scene import SCHEMA
-
     spec = SCHEMA.get("law.form")
     if spec is None:
         return (DEFAULT_LAW_FORM,)
@@ -134,7 +133,7 @@ def build_cases(preset, out_dir, *, law=None, materials=None, nprocs=1, hostfile
                 cases.append(_case(engine, scene, preset, overrides, f"d{d * 1e3:g}mm", mats_values, None, out_dir))
         for form in forms:
             overrides = dict(preset.overrides)
-            if "law.form" in _schema():
+            if "law.form" in SCHEMA:
                 overrides["law.form"] = form
             case = _case("sph", scene, preset, overrides, form, mats_values, law_hash, out_dir)
             case.update(law_form=form, law=str(law_path))
@@ -143,12 +142,6 @@ def build_cases(preset, out_dir, *, law=None, materials=None, nprocs=1, hostfile
         case.update(materials=None if materials is None else str(materials), nprocs=int(nprocs))
         case["hostfile"] = None if hostfile is None else str(hostfile)
     return cases
-
-
-def _schema():
-    from hybridgran.config.scene import SCHEMA
-
-    return SCHEMA
 
 
 def _case(engine, scene, preset, overrides, tag, mats_values, law_hash, out_dir):
