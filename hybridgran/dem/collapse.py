@@ -77,7 +77,8 @@ DEM_DEFAULTS = {
 MAX_GRAINS = 2_000_000
 ENGINE_FOLDER = "dem"  # the engine's own files: deck log, dumps, status lines
 GRID_FILE, GRID_FIGURE = "packing_grid.npz", "packing_grid.png"
-OUTPUTS = (*PRODUCTS, GRID_FILE, GRID_FIGURE, ENGINE_FOLDER)  # what a cross-check writes into its folder
+BATCH_FILES = ("crosscheck.slurm", "batch.json")  # hybridgran.dem.batch's script and inputs
+OUTPUTS = (*PRODUCTS, GRID_FILE, GRID_FIGURE, ENGINE_FOLDER, *BATCH_FILES)  # what a cross-check writes
 ASSUMED_PACKING = 0.55  # only to size the run before it starts (the deck's phi_settled)
 
 
@@ -214,6 +215,7 @@ def run_crosscheck(
     nprocs=1,
     progress=None,
     overwrite=False,
+    hostfile=None,
 ):
     """Run the DEM collapse of ``scene`` in ``engine`` ('lammps' or 'liggghts') and write the shared
     collapse outputs (summary.json, profiles.csv, VTU series, figures, packing_grid.npz) to
@@ -225,38 +227,72 @@ def run_crosscheck(
     overrides: ``{'section.key': value}`` or ``['section.key=value', ...]`` on top of the preset;
     materials: a :class:`~hybridgran.config.materials.Materials`, a TOML path or None (glass beads);
     progress: ``progress(stage, t_s)`` while the engine runs (stage 'settling' or 'collapse', t_s the
-    simulated time of the stage).
+    simulated time of the stage); hostfile: the MPI host file the ``nprocs`` ranks are placed by.
     """
-    dem_engine = engines.get(engine)
-    scene = resolve_scene(scene, preset, overrides)
-    if not isinstance(materials, Materials):
-        materials = load_materials(materials)
-    check_buildable(scene, materials)
-    dem_engine.require()
-    deck = engines.deck_path(dem_engine.deck_name)
-    files = RunFiles.take(out_dir, "crosscheck", OUTPUTS, overwrite=overwrite, legacy=summary_of(*engines.ENGINES))
-    out_dir = files.path
-    run_dir = files.claim(ENGINE_FOLDER)
-    variables = deck_variables(scene, materials, engine)
-    dt = float(variables["dt"])
-    outputs = CollapseOutputs(out_dir, run_dir, scene, materials, engine, dt, claim=files.claim)
+    run = CrosscheckRun(engine, scene, preset, overrides, out_dir, materials, overwrite=overwrite)
+    outputs = run.outputs()
 
     def engine_progress(step):
         outputs.poll()
         if progress is not None:
-            stage = "collapse" if (run_dir / "dump.settled.txt").is_file() else "settling"
-            progress(stage, step * dt)
+            stage = "collapse" if (run.run_dir / "dump.settled.txt").is_file() else "settling"
+            progress(stage, step * run.dt)
 
-    wall_time = dem_engine.run(deck, variables, run_dir, ranks=int(nprocs), progress=engine_progress)
-    return outputs.finish(
-        wall_time=wall_time,
-        version=dem_engine.version(),
-        preset=preset,
-        nprocs=nprocs,
-        deck=deck,
-        deck_parameters=engines.deck_parameters(run_dir / dem_engine.log_name),
-        contact_model=engines.contact_model(engine, variables, run_dir / dem_engine.log_name),
+    wall_time = run.engine.run(
+        run.deck, run.variables, run.run_dir, ranks=int(nprocs), hostfile=hostfile, progress=engine_progress
     )
+    return run.finish(outputs, wall_time, nprocs)
+
+
+class CrosscheckRun:
+    """One cross-check's inputs resolved: the engine, the scene as the preset runs it, the materials,
+    the deck and its ``-var`` values, the output folders. :func:`run_crosscheck` runs it here; a batch
+    script (:mod:`hybridgran.dem.batch`) runs the deck elsewhere and :meth:`finish` reads its dumps."""
+
+    def __init__(
+        self,
+        engine,
+        scene="one-sided",
+        preset="quick",
+        overrides=None,
+        out_dir="crosscheck",
+        materials=None,
+        *,
+        overwrite=False,
+        resume=None,
+    ):
+        self.engine = engines.get(engine)
+        self.preset = preset
+        self.scene = resolve_scene(scene, preset, overrides)
+        self.materials = materials if isinstance(materials, Materials) else load_materials(materials)
+        check_buildable(self.scene, self.materials)
+        self.engine.require()
+        self.deck = engines.deck_path(self.engine.deck_name)
+        self.files = RunFiles.take(
+            out_dir, "crosscheck", OUTPUTS, overwrite=overwrite, resume=resume, legacy=summary_of(*engines.ENGINES)
+        )
+        self.out_dir = self.files.path
+        self.run_dir = self.files.claim(ENGINE_FOLDER)
+        self.variables = deck_variables(self.scene, self.materials, engine)
+        self.dt = float(self.variables["dt"])
+
+    def outputs(self):
+        return CollapseOutputs(
+            self.out_dir, self.run_dir, self.scene, self.materials, self.engine.name, self.dt, claim=self.files.claim
+        )
+
+    def finish(self, outputs, wall_time, nprocs):
+        """The outputs from the dumps in run_dir (all of them not yet fed) and summary.json."""
+        log = self.run_dir / self.engine.log_name
+        return outputs.finish(
+            wall_time=wall_time,
+            version=self.engine.version(),
+            preset=self.preset,
+            nprocs=nprocs,
+            deck=self.deck,
+            deck_parameters=engines.deck_parameters(log),
+            contact_model=engines.contact_model(self.engine.name, self.variables, log),
+        )
 
 
 def _frame_step(path):
