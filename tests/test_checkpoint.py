@@ -67,6 +67,7 @@ def test_a_run_killed_at_random_moments_resumes_bit_identically(tmp_path):
     moment of the collapse after the resumed run's first checkpoint; then a resume runs to the end
     (the stepping gets faster as particles fall asleep: a late kill may find the run finished)."""
     whole, killed = tmp_path / "whole", tmp_path / "killed"
+    finish(cli(tmp_path / "warm"))  # compiles the kernels, so that the timed runs below all start warm
     proc = cli(whole)
     first = until_new_checkpoint(proc, whole)  # the first checkpoint is written just after the settling
     finish(proc)

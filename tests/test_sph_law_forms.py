@@ -151,7 +151,7 @@ def test_summary_records_the_form_and_a_resume_refuses_another(tmp_path):
     scene.update({"output.vtu": False, "output.figures": False, "sph.stop_at_rest": False})
     from hybridgran.sph.run import run_collapse
 
-    s = run_collapse(load_scene("one-sided", scene), out_dir=tmp_path, progress=False)
+    s = run_collapse(load_scene("one-sided", scene), out_dir=tmp_path, progress=False, keep_checkpoint=True)
     assert s["law_form"] == "paper"
     assert s["loose_fraction_at_rest"] is None or 0.0 <= s["loose_fraction_at_rest"] <= 1.0
     run = Run(load_scene("one-sided", {**scene, "law.form": "elastoplastic"}), out_dir=tmp_path, progress=False)

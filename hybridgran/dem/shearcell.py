@@ -44,6 +44,7 @@ STRESS_COLUMNS = ("sxx_Pa", "syy_Pa", "szz_Pa", "sxy_Pa", "syz_Pa", "szx_Pa")
 KINETIC_COLUMNS = ("sxx_kin_Pa", "syy_kin_Pa", "szz_kin_Pa", "sxy_kin_Pa", "syz_kin_Pa", "szx_kin_Pa")
 SETTLED_PACKING = 0.59  # to estimate the gap before a run (the plate speed for a target inertial number)
 PLATE_D = 2.0  # plate thickness in grain diameters (shear_cell.in's ${plate})
+PATH_VARIABLES = ("inputs", "datafile", "outdir")  # deck variables that are paths
 
 
 @dataclass(frozen=True)
@@ -238,19 +239,30 @@ def _run_once(deck, variables, out_dir, product, nprocs, progress):
 
     out_dir.mkdir(parents=True, exist_ok=True)
     record = {
-        "deck": str(deck),
+        "deck": Path(deck).name,
         "deck_text": Path(deck).read_text(),
         "contact_model_text": engines.deck_path(engines.get("lammps").contact_model).read_text(),
-        "variables": {k: str(v) for k, v in variables.items()},
+        # where the decks, the data file and the outputs lie does not change the run (a moved checkout resumes)
+        "variables": {k: str(v) for k, v in variables.items() if k not in PATH_VARIABLES},
     }
     done = out_dir / "run.json"
-    if product.exists() and done.exists() and read_json(done).get("inputs") == record:
+    if product.exists() and done.exists() and _same_run(read_json(done).get("inputs"), record):
         if product.suffix != ".txt" or "end" in engines.read_status(product):
             return read_json(done)["wall_time_s"]
     done.unlink(missing_ok=True)
     wall = engines.get("lammps").run(deck, variables, out_dir, ranks=nprocs, progress=progress)
     write_json(done, {"inputs": record, "wall_time_s": wall})
     return wall
+
+
+def _same_run(recorded, record):
+    """Whether a recorded run had the inputs of ``record`` (records before PATH_VARIABLES was applied
+    carried the paths and the deck's full path: both are left out of the comparison)."""
+    if not isinstance(recorded, dict):
+        return False
+    recorded = dict(recorded, deck=Path(str(recorded.get("deck", ""))).name)
+    recorded["variables"] = {k: v for k, v in recorded.get("variables", {}).items() if k not in PATH_VARIABLES}
+    return recorded == record
 
 
 def measurement_cell(geometry):
