@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from hybridgran.cli import build_parser, main
+from hybridgran.cli.options import positive_int
 
 
 @pytest.mark.parametrize("command", [["collapse", "--out", "o"], ["crosscheck", "--engine", "lammps", "--out", "o"]])
@@ -60,11 +61,12 @@ def test_every_command_follows_the_shared_conventions():
         if name != "law show":  # prints only what was asked for
             assert "--quiet" in opts, f"{name} has no --quiet"
         assert ("--dry-run" in opts) == (name in SIMULATIONS), f"{name}: --dry-run exactly where a simulation runs"
+        assert ("--yes" in opts) == (name in SIMULATIONS), f"{name}: --yes exactly where a simulation runs"
         if "--np" in opts:
             np_ = opts["--np"]
-            assert np_.dest == "np" and np_.type is int and np_.default == 1 and "MPI ranks" in np_.help, name
+            assert np_.dest == "np" and np_.type is positive_int and np_.default == 1 and "MPI ranks" in np_.help, name
         if "--jobs" in opts:
-            assert opts["--jobs"].type is int and "side by side" in opts["--jobs"].help, name
+            assert opts["--jobs"].type is positive_int and "side by side" in opts["--jobs"].help, name
         if "--set" in opts:
             assert isinstance(opts["--set"], argparse._ExtendAction), name
     assert SIMULATIONS | {"postprocess", "report", "law show", "law plot", "law export"} == seen

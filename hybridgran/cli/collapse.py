@@ -44,6 +44,8 @@ def handler(args):
     if args.dry_run:
         estimates.print_dry_run("collapse", dict(scene.values), estimates.sph(scene))
         return 0
+    n, _, memory, wall, _ = estimates.sph_cost(scene)
+    estimates.check_machine(f"collapse of {scene.name} ({n:,} particles)", memory, wall, args.yes)
     from hybridgran.sph.run import run_collapse
 
     runlog.log_values(dict(scene.values), "scene")

@@ -50,6 +50,11 @@ def handler(args):
         )
         print(f"{path}: submit with 'sbatch {path}' (or run it with bash)")
         return 0
+    from hybridgran.cli import estimates
+    from hybridgran.config.materials import load_materials
+
+    grains, memory, wall = estimates.dem_cost(scene, load_materials(args.materials), args.np)
+    estimates.check_machine(f"cross-check of {scene.name} ({grains:,.0f} grains placed)", memory, wall, args.yes)
     runlog.log_values(dict(scene.values), "scene")
     quiet = quiet_wanted()
     with runlog.stage(f"DEM collapse ({args.engine})"):

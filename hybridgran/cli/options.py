@@ -8,11 +8,16 @@
 * ``--quiet``: no progress bars or progress lines (results, warnings and errors still print);
 * ``--dry-run``: on every command that runs a simulation, print the effective inputs and the
   estimated size and cost, and run nothing;
+* ``--yes``: on every command that runs a simulation, go ahead without the warning of a run
+  estimated longer than :data:`hybridgran.cli.estimates.LONG_RUN_S` (a run that cannot fit in
+  memory is refused either way: :func:`hybridgran.cli.estimates.check_machine`);
 * ``--set SECTION.KEY=VALUE``: scene overrides, repeatable, several after one flag.
 
 A command that runs something writes ``run.log`` into ``--out`` (:mod:`hybridgran.io.runlog`).
 """
 
+import argparse
+import math
 import re
 from pathlib import Path
 
@@ -46,8 +51,32 @@ def add_out(parser, command, what="output folder"):
     )
 
 
+def positive_int(text):
+    """An argparse type: an integer >= 1 (a count of ranks, jobs, grains)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value}: must be >= 1")
+    return value
+
+
+def positive_float(text):
+    """An argparse type: a finite number > 0 (a speed, a time)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"{value}: must be finite and > 0")
+    return value
+
+
 def add_np(parser):
-    parser.add_argument("--np", type=int, default=1, metavar="N", help="MPI ranks of each DEM engine run (default 1)")
+    parser.add_argument(
+        "--np", type=positive_int, default=1, metavar="N", help="MPI ranks of each DEM engine run (default 1)"
+    )
 
 
 def add_hostfile(parser):
@@ -63,7 +92,7 @@ def add_hostfile(parser):
 def add_jobs(parser, cases, default=1):
     parser.add_argument(
         "--jobs",
-        type=int,
+        type=positive_int,
         default=default,
         metavar="N",
         help=f"{cases} run side by side, one process each (default {default}); jobs x np should not exceed the cores",
@@ -85,9 +114,12 @@ def add_dry_run(parser):
 
 
 def add_runner_options(parser):
-    """``--quiet`` and ``--dry-run``: every command that runs a simulation has both."""
+    """``--quiet``, ``--dry-run`` and ``--yes``: every command that runs a simulation has them."""
     add_quiet(parser)
     add_dry_run(parser)
+    parser.add_argument(
+        "--yes", action="store_true", help="go ahead without the warning of a run estimated to take over 2 h"
+    )
 
 
 def plain(doc):

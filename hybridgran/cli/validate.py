@@ -44,6 +44,7 @@ def handler(args):
 
     if args.dry_run:
         return _dry_run(args)
+    _check_machine(args)
     with runlog.stage(f"validate ({args.preset})"):
         result = validation.validate(
             args.preset,
@@ -95,3 +96,28 @@ def _dry_run(args):
     inputs = {"preset": args.preset, "cases": len(cases), "law forms": ", ".join(validation.law_forms())}
     estimates.print_dry_run("validate", inputs, estimate)
     return 0
+
+
+def _check_machine(args):
+    """The cases' memory (the --jobs largest side by side) and wall time (their sum over --jobs) against
+    the machine (:func:`hybridgran.cli.estimates.check_machine`)."""
+    from hybridgran import validation
+    from hybridgran.cli import estimates
+    from hybridgran.config.materials import load_materials
+    from hybridgran.dem import collapse
+
+    materials = load_materials(args.materials)
+    cases = validation.build_cases(args.preset, args.out, law=args.law, materials=args.materials, nprocs=args.np)
+    costs = []
+    for case in cases:
+        scene = collapse.resolve_scene(case["scene"], case["dem_preset"], case["overrides"])
+        if case["engine"] == "sph":
+            _, _, memory, wall, _ = estimates.sph_cost(scene)
+        else:
+            _, memory, wall = estimates.dem_cost(scene, materials, args.np)
+        costs.append((memory, wall))
+    memory = sum(sorted((m for m, _ in costs), reverse=True)[: args.jobs])
+    wall = sum(w for _, w in costs) / min(args.jobs, len(costs))
+    estimates.check_machine(
+        f"validate {args.preset} ({len(cases)} cases, {args.jobs} side by side)", memory, wall, args.yes
+    )

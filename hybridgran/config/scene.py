@@ -266,5 +266,10 @@ def check_scene(flat, where):
                 f"support <= depth: use a smaller 'sph.spacing_m' or more 'sph.depth_layers'"
             )
     n = math.ceil(width / spacing) * math.ceil(height / spacing)
+    if flat["physics.dimension"] == 3:
+        n *= flat["sph.depth_layers"]
     if n > 5_000_000:
-        raise InputError(f"{where}: 'sph.spacing_m' = {spacing!r} gives {n} particles; must give <= 5e6")
+        raise InputError(
+            f"{where}: 'sph.spacing_m' = {spacing!r} (x 'sph.depth_layers' in dimension 3) gives {n} particles; "
+            "must give <= 5e6"
+        )
