@@ -107,7 +107,7 @@ def test_a_crosscheck_refuses_an_earlier_run_or_foreign_files_before_the_engine_
         (folder / "dem" / "log.lammps").write_text("")
     (earlier / MANIFEST).write_text(json.dumps({"command": "crosscheck", "files": ["summary.json", "dem"]}))
     before = {folder: snapshot(folder) for folder in (earlier, foreign)}
-    with pytest.raises(InputError, match="earlier 'crosscheck' run: --overwrite replaces it"):
+    with pytest.raises(InputError, match="earlier 'crosscheck' run: --resume continues it, --overwrite replaces it"):
         run_crosscheck("lammps", "one-sided", "quick", {"output.vtu": False}, earlier)
     with pytest.raises(InputError, match="holds summary.json, dem/log.lammps that no 'crosscheck' run wrote"):
         run_crosscheck("lammps", "one-sided", "quick", {"output.vtu": False}, foreign, overwrite=True)

@@ -132,7 +132,10 @@ def test_sigterm_to_a_crosscheck_ends_its_lammps(tmp_path):
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signal.SIGTERM
-    assert err.strip().splitlines()[-1] == "hybridgran crosscheck: stopped by SIGTERM"
+    assert (
+        err.strip().splitlines()[-1]
+        == "hybridgran crosscheck: stopped by SIGTERM; with LAMMPS, --resume continues from its last restart file"
+    )
     assert gone(list(engine))
 
 

@@ -18,6 +18,7 @@ from hybridgran.io.files import output_folder
 COMMANDS = (run, calibrate, postprocess, collapse, crosscheck, report, bench, law, validate)
 RESUMABLE = {  # what the one line of a stopped command adds
     "collapse": "; --resume continues from its last checkpoint",
+    "crosscheck": "; with LAMMPS, --resume continues from its last restart file",
 }
 
 

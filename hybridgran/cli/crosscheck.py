@@ -70,6 +70,7 @@ def handler(args):
                 progress=None if quiet else _progress_printer(args.engine),
                 hostfile=args.hostfile,
                 overwrite=args.overwrite,
+                resume=args.resume,
             )
         finally:
             if not quiet:
@@ -127,6 +128,11 @@ def add_cli(subparsers):
         "--overwrite",
         action="store_true",
         help="replace an earlier cross-check in OUT: remove the files it wrote (and only those) first",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="LAMMPS: continue the cross-check in OUT from its last restart file (OUT/dem/restart.a|b)",
     )
     add_runner_options(p)
     p.set_defaults(func=handler, run_log=True)

@@ -27,11 +27,17 @@ Stages (all in the decks ``lammps_inputs/collapse.in`` and ``collapse.liggghts.i
 placement, settling with every wall in place, levelling at the column height, settling again, removal
 of the scene's walls at t = 0, collapse until at rest (kinetic energy below 1e-4 of the potential
 energy released) or ``[dem] t_end_s``. Output times are t = step * dt after the removal.
+
+Restart (LAMMPS). The collapse runs in pieces of :data:`RESTART_INTERVAL_S`, each ending with a
+restart file (``dem/restart.a`` and ``restart.b`` in turn); ``resume=True`` continues from the newest
+one LAMMPS can read, and the result is the uninterrupted run's to the last bit
+(tests/test_crosscheck_resume.py). LIGGGHTS cross-checks are not resumable.
 """
 
 import math
 import platform
 import re
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +86,11 @@ GRID_FILE, GRID_FIGURE = "packing_grid.npz", "packing_grid.png"
 BATCH_FILES = ("crosscheck.slurm", "batch.json")  # hybridgran.dem.batch's script and inputs
 OUTPUTS = (*PRODUCTS, GRID_FILE, GRID_FIGURE, ENGINE_FOLDER, *BATCH_FILES)  # what a cross-check writes
 ASSUMED_PACKING = 0.55  # only to size the run before it starts (the deck's phi_settled)
+# LAMMPS: restart files written in turn every RESTART_INTERVAL_S of collapse (on dump steps), so that
+# `crosscheck --resume` repeats at most that much. Assumption: a few in a collapse of 1-2 s; a file is
+# about 750 B a grain (310 kB for 420 grains), written beside a dump of every 0.01 s
+RESTART_FILES = ("restart.a", "restart.b")
+RESTART_INTERVAL_S = 0.1
 
 
 # ---- inputs -------------------------------------------------------------------------------------
@@ -196,6 +207,7 @@ def deck_variables(scene, materials, engine):
     }
     if engine == "lammps":
         out["seed"] = dem["seed"]
+        out["restart_dt"] = RESTART_INTERVAL_S
     else:
         from hybridgran.engines.liggghts import prime_seeds
 
@@ -216,6 +228,7 @@ def run_crosscheck(
     progress=None,
     overwrite=False,
     hostfile=None,
+    resume=False,
 ):
     """Run the DEM collapse of ``scene`` in ``engine`` ('lammps' or 'liggghts') and write the shared
     collapse outputs (summary.json, profiles.csv, VTU series, figures, packing_grid.npz) to
@@ -227,9 +240,27 @@ def run_crosscheck(
     overrides: ``{'section.key': value}`` or ``['section.key=value', ...]`` on top of the preset;
     materials: a :class:`~hybridgran.config.materials.Materials`, a TOML path or None (glass beads);
     progress: ``progress(stage, t_s)`` while the engine runs (stage 'settling' or 'collapse', t_s the
-    simulated time of the stage); hostfile: the MPI host file the ``nprocs`` ranks are placed by.
+    simulated time of the stage); hostfile: the MPI host file the ``nprocs`` ranks are placed by;
+    resume: continue the LAMMPS cross-check in ``out_dir`` from its last restart file
+    (:func:`prepare_resume`: the collapse from that time on; earlier dumps are kept).
     """
-    run = CrosscheckRun(engine, scene, preset, overrides, out_dir, materials, overwrite=overwrite)
+    if resume and overwrite:
+        raise InputError("--resume continues a run, --overwrite replaces it: give one of them")
+    if resume and engines.get(engine).name != "lammps":
+        raise InputError(f"--resume: only LAMMPS cross-checks write restart files; run the {engine} one again")
+    resumable = engines.get(engine).name == "lammps"  # the deck that writes restart files
+    run = CrosscheckRun(
+        engine,
+        scene,
+        preset,
+        overrides,
+        out_dir,
+        materials,
+        overwrite=overwrite,
+        resume=bool(resume) if resumable else None,
+    )
+    if resume:
+        run.variables["resume"] = prepare_resume(run.engine, run.run_dir, run.dt)
     outputs = run.outputs()
 
     def engine_progress(step):
@@ -242,6 +273,44 @@ def run_crosscheck(
         run.deck, run.variables, run.run_dir, ranks=int(nprocs), hostfile=hostfile, progress=engine_progress
     )
     return run.finish(outputs, wall_time, nprocs)
+
+
+def restart_step(engine, path):
+    """The time step a LAMMPS restart file was written at, or None when LAMMPS cannot read it (a file
+    cut short by a kill while it was written)."""
+    text = f"read_restart {Path(path).name}\nprint 'HYBRIDGRAN restart step $(step)'\n"
+    try:
+        proc = subprocess.run(
+            [engine.require(), "-log", "none"], input=text, cwd=Path(path).parent, capture_output=True, text=True
+        )
+    except OSError:
+        return None
+    match = re.search(r"^HYBRIDGRAN restart step (\d+)", proc.stdout, re.M)
+    return int(match.group(1)) if proc.returncode == 0 and match else None
+
+
+def prepare_resume(engine, run_dir, dt):
+    """The newest readable restart file of the cross-check in ``run_dir`` (its name, the deck's
+    ``resume``); the dumps and status lines written after it are removed (they are written again, and a
+    dump the kill cut short would otherwise be read) and the log kept as ``log.<step>.lammps``."""
+    steps = {name: restart_step(engine, run_dir / name) for name in RESTART_FILES if (run_dir / name).is_file()}
+    steps = {name: step for name, step in steps.items() if step is not None}
+    if not steps or not (run_dir / "dump.settled.txt").is_file():
+        raise InputError(
+            f"{run_dir}: no readable restart file ({', '.join(RESTART_FILES)}): the run stopped before its "
+            f"first one ({RESTART_INTERVAL_S:g} s into the collapse); run it again with --overwrite"
+        )
+    name = max(steps, key=steps.get)
+    step = steps[name]
+    for path in run_dir.glob("dump.collapse.*.txt"):
+        if _frame_step(path) >= step:
+            path.unlink()
+    for stale in ("dump.final.txt", "collapse.txt"):
+        (run_dir / stale).unlink(missing_ok=True)
+    log = run_dir / engine.log_name
+    if log.is_file():
+        log.rename(run_dir / f"log.{step}.lammps")
+    return name
 
 
 class CrosscheckRun:
