@@ -154,3 +154,35 @@ def test_a_slower_plate_scales_the_calibration_time(glass):
     )
     assert calibrate_cli.speed_ratio(cfg, slow, glass) == pytest.approx(expected)
     assert all(c.unload for c in quasi)
+
+
+MEASURE_LMP = """
+import resource, subprocess, sys
+subprocess.run(sys.argv[2:], cwd=sys.argv[1], capture_output=True, check=True)
+print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.lammps
+def test_the_dem_memory_estimate_holds_at_a_size_it_was_not_measured_at(tmp_path):
+    """The line through the peaks at 2,171 and 17,368 grains placed, at 1 mm grains (about 7,000)."""
+    import subprocess
+    import sys
+
+    from hybridgran import engines
+    from hybridgran.dem import collapse
+
+    scene = collapse.resolve_scene("one-sided", "quick", {"dem.grain_diameter_m": 1.0e-3})
+    glass = load_materials()
+    variables = {**collapse.deck_variables(scene, glass, "lammps"), "t_settle_max": 0.05, "t_max": 0.01}
+    engine = engines.get("lammps")
+    cmd = engine.command(engines.deck_path(engine.deck_name), variables)
+    peak = int(
+        subprocess.run(
+            [sys.executable, "-c", MEASURE_LMP, str(tmp_path), *cmd], capture_output=True, text=True, check=True
+        ).stdout
+    )
+    placed = int(re.search(r"HYBRIDGRAN grains (\d+)", (tmp_path / "log.lammps").read_text()).group(1))
+    assert placed == pytest.approx(estimates.DEM_OVERFILL * collapse.estimated_grains(scene, glass), rel=0.01)
+    assert estimates.dem_bytes(placed, 1) == pytest.approx(peak, rel=0.15)
