@@ -2,6 +2,13 @@
 readable one. The deck runs the collapse in runs that end where it writes a restart file, so a resumed
 run repeats the uninterrupted one to the last bit (lammps_inputs/collapse.in; docs/measurements.md)."""
 
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
 import pytest
 
 from hybridgran import engines
@@ -10,6 +17,19 @@ from hybridgran.dem import collapse
 from hybridgran.errors import InputError
 
 TINY = {"column.height_m": 0.015, "column.width_m": 0.02, "dem.t_end_s": 0.4}  # 420 grains of 1.5 mm
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full")
+    return out, collapse.run_crosscheck("lammps", "one-sided", "quick", TINY, out_dir=out)
+
+
+def same_outputs(full_dir, out):
+    """Every engine dump and profiles.csv of ``out`` byte for byte those of ``full_dir``."""
+    for path in sorted((full_dir / "dem").glob("dump.*.txt")):
+        assert (out / "dem" / path.name).read_bytes() == path.read_bytes(), path.name
+    assert (out / "profiles.csv").read_bytes() == (full_dir / "profiles.csv").read_bytes()
 
 
 def test_liggghts_resume_is_refused_in_one_line(tmp_path, capsys):
@@ -36,8 +56,8 @@ class Interrupt(Exception):
 
 @pytest.mark.slow
 @pytest.mark.lammps
-def test_a_killed_cross_check_resumes_to_the_uninterrupted_result(tmp_path):
-    full = collapse.run_crosscheck("lammps", "one-sided", "quick", TINY, out_dir=tmp_path / "full")
+def test_a_stopped_cross_check_resumes_to_the_uninterrupted_result(tmp_path, uninterrupted):
+    full_dir, full = uninterrupted
     out = tmp_path / "cut"
     killed = []
 
@@ -56,6 +76,36 @@ def test_a_killed_cross_check_resumes_to_the_uninterrupted_result(tmp_path):
     assert resumed["n_particles"] == full["n_particles"] == 420 and resumed["n_steps"] == full["n_steps"]
     for key in ("kinetic_energy_J", "released_potential_energy_J", "runout_m", "final_height_m", "at_rest"):
         assert resumed[key] == full[key], key
-    for path in sorted((tmp_path / "full" / "dem").glob("dump.*.txt")):
-        assert (out / "dem" / path.name).read_bytes() == path.read_bytes(), path.name
-    assert (out / "profiles.csv").read_bytes() == (tmp_path / "full" / "profiles.csv").read_bytes()
+    same_outputs(full_dir, out)
+
+
+@pytest.mark.slow
+@pytest.mark.lammps
+def test_a_sigkilled_cross_check_resumes_to_the_same_bytes(tmp_path, uninterrupted):
+    """hybridgran (and with it, PR_SET_PDEATHSIG, its lmp) killed at a random moment after the first
+    restart file, possibly while it writes one; ``--resume`` then gives the uninterrupted bytes."""
+    full_dir, _ = uninterrupted
+    out = tmp_path / "cut"
+    sets = [f"{k}={v}" for k, v in TINY.items()]
+    argv = ["crosscheck", "--engine", "lammps", "--quiet", "--set", *sets, "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-m", "hybridgran", *argv], stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not (out / "dem" / "restart.a").is_file() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    delay = random.uniform(0.0, 1.5)
+    time.sleep(delay)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(0.5)  # the kernel's SIGKILL of the lmp launcher, on its parent's death
+    # the wheel's LAMMPS binary, the launcher's own child, may work on: a resume is refused until it ends
+    left = collapse.processes_in(out / "dem")
+    if left:
+        with pytest.raises(InputError, match="of the stopped run still work there"):
+            collapse.run_crosscheck("lammps", "one-sided", "quick", TINY, out_dir=out, resume=True)
+        for pid in left:
+            os.kill(pid, signal.SIGKILL)
+        end = time.monotonic() + 10
+        while collapse.processes_in(out / "dem") and time.monotonic() < end:
+            time.sleep(0.05)
+    assert main([*argv, "--resume"]) == 0, f"killed {delay:.2f} s after the first restart file"
+    same_outputs(full_dir, out)

@@ -35,6 +35,7 @@ one LAMMPS can read, and the result is the uninterrupted run's to the last bit
 """
 
 import math
+import os
 import platform
 import re
 import subprocess
@@ -289,10 +290,31 @@ def restart_step(engine, path):
     return int(match.group(1)) if proc.returncode == 0 and match else None
 
 
+def processes_in(folder):
+    """PIDs of the processes working in ``folder`` (their current directory; Linux /proc, else none)."""
+    target = str(Path(folder).resolve())
+    pids = []
+    for link in Path("/proc").glob("[0-9]*/cwd"):
+        try:
+            if os.readlink(link) == target:
+                pids.append(int(link.parent.name))
+        except OSError:
+            continue
+    return pids
+
+
 def prepare_resume(engine, run_dir, dt):
     """The newest readable restart file of the cross-check in ``run_dir`` (its name, the deck's
     ``resume``); the dumps and status lines written after it are removed (they are written again, and a
-    dump the kill cut short would otherwise be read) and the log kept as ``log.<step>.lammps``."""
+    dump the kill cut short would otherwise be read) and the log kept as ``log.<step>.lammps``.
+    Refused while a process of the stopped run still works there (after a SIGKILL of hybridgran the
+    LAMMPS wheel's binary outlives its ``lmp`` launcher): it would keep writing dumps and restart files."""
+    running = processes_in(run_dir)
+    if running:
+        raise InputError(
+            f"{run_dir}: process(es) {', '.join(map(str, running))} of the stopped run still work there: "
+            "wait for them to end (or end them), then --resume"
+        )
     steps = {name: restart_step(engine, run_dir / name) for name in RESTART_FILES if (run_dir / name).is_file()}
     steps = {name: step for name, step in steps.items() if step is not None}
     if not steps or not (run_dir / "dump.settled.txt").is_file():
