@@ -50,6 +50,20 @@ def test_a_restart_file_cut_short_is_not_read(tmp_path):
     assert collapse.restart_step(engines.get("lammps"), tmp_path / "restart.a") is None
 
 
+def test_resume_is_refused_while_a_process_of_the_run_works_in_its_folder(tmp_path):
+    run_dir = tmp_path / "dem"
+    run_dir.mkdir()
+    worker = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], cwd=run_dir)
+    try:
+        assert collapse.processes_in(run_dir) == [worker.pid]
+        with pytest.raises(InputError, match=rf"process\(es\) {worker.pid} of the stopped run still work there"):
+            collapse.prepare_resume(engines.get("lammps"), run_dir, 1e-5)
+    finally:
+        worker.kill()
+        worker.wait()
+    assert collapse.processes_in(run_dir) == []
+
+
 class Interrupt(Exception):
     pass
 
