@@ -50,6 +50,11 @@ def handler(args):
         )
         print(f"{path}: submit with 'sbatch {path}' (or run it with bash)")
         return 0
+    from hybridgran.cli import estimates
+    from hybridgran.config.materials import load_materials
+
+    grains, memory, wall = estimates.dem_cost(scene, load_materials(args.materials), args.np)
+    estimates.check_machine(f"cross-check of {scene.name} ({grains:,.0f} grains placed)", memory, wall, args.yes)
     runlog.log_values(dict(scene.values), "scene")
     quiet = quiet_wanted()
     with runlog.stage(f"DEM collapse ({args.engine})"):
@@ -65,6 +70,7 @@ def handler(args):
                 progress=None if quiet else _progress_printer(args.engine),
                 hostfile=args.hostfile,
                 overwrite=args.overwrite,
+                resume=args.resume,
             )
         finally:
             if not quiet:
@@ -122,6 +128,11 @@ def add_cli(subparsers):
         "--overwrite",
         action="store_true",
         help="replace an earlier cross-check in OUT: remove the files it wrote (and only those) first",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="LAMMPS: continue the cross-check in OUT from its last restart file (OUT/dem/restart.a|b)",
     )
     add_runner_options(p)
     p.set_defaults(func=handler, run_log=True)
