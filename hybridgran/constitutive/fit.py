@@ -311,6 +311,8 @@ def fit_mu_i(points):
         "b_phi": float(-slope),
     }
     out["relative_rms"] = relative_rms(mu_of_inertial(out, inertial), mu)
+    # mu_2 and I0 are determined only if mu rises within the points' range of I
+    out["determined"] = bool(1e-4 * 1.01 < out["I0"] < 10.0 * 0.99 and out["mu_2"] - out["mu_s"] > 1e-3)
     out["phi_rms"] = float(np.sqrt(np.mean((intercept + slope * inertial - phi) ** 2)))
     out["points"] = {k: np.asarray(v).tolist() for k, v in points.items()}
     return out

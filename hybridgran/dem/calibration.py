@@ -15,7 +15,7 @@ from hybridgran.errors import InputError
 from hybridgran.io.console import progress_wanted
 from hybridgran.io.files import output_folder, write_csv, write_json
 
-MU_I_SUMMARY = ("mu_s", "mu_2", "I0", "phi_max", "b_phi", "relative_rms", "phi_rms")
+MU_I_SUMMARY = ("mu_s", "mu_2", "I0", "phi_max", "b_phi", "relative_rms", "phi_rms", "determined")
 
 
 def calibrate(
