@@ -28,6 +28,12 @@ def _set(*keys, value):
     return change
 
 
+def _numbers(values):
+    """The reader's rendering of numbers in a message (4 significant digits), as a regex."""
+    return re.escape(", ".join(f"{v:.4g}" for v in values))
+
+
+DEFAULT = default_data()
 CASES = [
     (_drop_normal_strain, r"valid_range\.normal_strain must be \[lo, hi\], two finite numbers, missing"),
     (_set("branches", value="loading"), r"'branches' must be an object, got 'loading'"),
@@ -42,7 +48,9 @@ CASES = [
     ),
     (
         _set("valid_range", "shear_strain", value=lambda r: r[::-1]),
-        r"valid_range\.shear_strain must be \[lo, hi\] with 0 < lo < hi, got \[0\.2722, 0\.0001951\]",
+        r"valid_range\.shear_strain must be \[lo, hi\] with 0 < lo < hi, got \["
+        + _numbers(DEFAULT["valid_range"]["shear_strain"][::-1])
+        + r"\]",
     ),
     (
         _set("branches", "loading", "A4", "c", value=lambda c: [[math.nan, c[0][1]], *c[1:]]),
@@ -54,11 +62,15 @@ CASES = [
     ),
     (
         _set("strain_scales", "shear", value=lambda s: [*s[:4], math.inf]),
-        r"strain_scales\.shear must be 5 finite numbers, got \[9\.756e-05, 0\.0007091, 0\.005153, 0\.03745, inf\]",
+        r"strain_scales\.shear must be 5 finite numbers, got \["
+        + _numbers(DEFAULT["strain_scales"]["shear"][:4])
+        + r", inf\]",
     ),
     (
         _set("strain_scales", "normal", value=lambda s: [-s[0], *s[1:]]),
-        r"strain_scales\.normal must be 5 positive strains, got \[-0\.0001141, ",
+        r"strain_scales\.normal must be 5 positive strains, got \["
+        + _numbers([-DEFAULT["strain_scales"]["normal"][0]])
+        + ", ",
     ),
     (
         _set("valid_range", "normal_strain", value=[math.nan, 0.04]),

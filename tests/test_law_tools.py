@@ -41,6 +41,15 @@ def law_with_mu_i(tmp_path):
     return path
 
 
+@pytest.fixture
+def law_without_mu_i(tmp_path):
+    data = json.loads(default_law_path().read_text())
+    data.pop("mu_i", None)
+    path = tmp_path / "law_no_mu_i.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
 def a_by_hand(c, scales, e, t):
     """A_k(e, t) = sum_i (1 - exp(-e / e_i)) (c_i0 (1 - t) + c_i1 t) / e."""
     c = np.asarray(c, float)
@@ -104,7 +113,7 @@ def test_show_prints_ranges_residuals_and_provenance(capsys):
     lo, hi = data["valid_range"]["shear_strain"]
     assert f"{lo:.3g} .. {hi:.3g}" in text
     assert f"rms {data['fit_residuals']['loading']['normal']['rms_Pa']:.4g} Pa" in text
-    assert "the embedded default law" in text and "preset paper" in text and "mu(I)" not in text
+    assert "the embedded default law" in text and "preset paper" in text and "mu(I)" in text
 
 
 def test_show_prints_the_mu_i_section_when_present(law_with_mu_i, capsys):
@@ -113,10 +122,10 @@ def test_show_prints_the_mu_i_section_when_present(law_with_mu_i, capsys):
     assert "mu_s 0.383, mu_2 0.643, I0 0.279" in text and "4 DEM points, I 0.001 .. 0.2" in text
 
 
-def test_plot_writes_the_surfaces_and_mu_i_only_when_present(tmp_path, law_with_mu_i):
+def test_plot_writes_the_surfaces_and_mu_i_only_when_present(tmp_path, law_with_mu_i, law_without_mu_i):
     from matplotlib.image import imread
 
-    assert main(["law", "plot", "--out", str(tmp_path / "a"), "--quiet"]) == 0
+    assert main(["law", "plot", str(law_without_mu_i), "--out", str(tmp_path / "a"), "--quiet"]) == 0
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["law_A_surfaces.png"]
     assert main(["law", "plot", str(law_with_mu_i), "--out", str(tmp_path / "b")]) == 0
     assert sorted(p.name for p in (tmp_path / "b").iterdir()) == ["law_A_surfaces.png", "law_mu_i.png"]

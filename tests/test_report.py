@@ -446,8 +446,8 @@ def test_the_report_carries_the_calibration(runs, tmp_path):
     path = build_report(runs, tmp_path / "out", calibration=calibration)
     text = path.read_text()
     assert '<section id="calibration"' in text and "fig2_stress_history.png" in text
-    assert "law_A_surfaces.png" in text and "law_mu_i.png" not in text  # the default law has no mu(I)
+    assert "law_A_surfaces.png" in text and "law_mu_i.png" in text  # the default law has its mu(I) section
     rms = Law.load().data["fit_residuals"]["unloading"]["shear"]["rms_Pa"]
     assert f"<td>{rms:.3g}</td>" in text
-    assert len(_images(text)) == 2 + 4 + 2  # the run figures and maps, the A-surfaces and the stress history
+    assert len(_images(text)) == 2 + 4 + 3  # the run figures and maps, the A-surfaces, mu(I), the stress history
     assert (tmp_path / "out" / "law_A_surfaces.png").is_file()

@@ -142,8 +142,10 @@ def test_law_form_is_a_scene_key_and_mu_i_needs_the_section():
     assert load_scene("one-sided", ["law.form=paper"]).law_form == "paper"
     with pytest.raises(InputError, match="law.form"):
         load_scene("one-sided", ["law.form=hypoplastic"])
+    data = Law.load().data
+    without = Law({k: v for k, v in data.items() if k != "mu_i"}, source="the embedded law without mu_i")
     with pytest.raises(InputError, match="needs the law's 'mu_i' section"):
-        Run(load_scene("one-sided", {**SMALL, "law.form": "mu_i"}), progress=False)
+        Run(load_scene("one-sided", {**SMALL, "law.form": "mu_i"}), law=without, progress=False)
 
 
 def test_summary_records_the_form_and_a_resume_refuses_another(tmp_path):

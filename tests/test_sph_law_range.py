@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from hybridgran.config.scene import load_scene
-from hybridgran.constitutive.lawfile import Law
 from hybridgran.errors import LawRangeWarning
 from hybridgran.sph.kernels.checks import law_range_scan
 from hybridgran.sph.run import run_collapse
@@ -27,9 +26,20 @@ TINY = {
     "output.vtu": False,
     "output.figures": False,
 }
-# the default law's data span bulk densities 1390-1488 kg/m3; the scenes' packing 0.6 of 2500 kg/m3
-# grains is 1500 kg/m3, 0.58 is 1450 kg/m3 (this short collapse stays inside the range)
-RHO_LO, RHO_HI = Law.load().valid_density_range
+# a law of looser beds: the embedded law with its density range put at 1390-1488 kg/m3 (the range of the
+# calibration of 2026-12-13); the scenes' packing 0.6 of 2500 kg/m3 grains is 1500 kg/m3, above it
+RHO_LO, RHO_HI = 1390.0, 1488.0
+
+
+@pytest.fixture(scope="module")
+def loose_law(tmp_path_factory):
+    from hybridgran.constitutive.lawfile import default_law_path
+
+    data = json.loads(default_law_path().read_text())
+    data["valid_range"]["bulk_density_kgm3"] = [RHO_LO, RHO_HI]
+    path = tmp_path_factory.mktemp("law") / "loose_law.json"
+    path.write_text(json.dumps(data))
+    return path
 
 
 def test_scan_counts_against_numpy():
@@ -44,7 +54,7 @@ def test_scan_counts_against_numpy():
     assert n_strain == np.count_nonzero(e > 0.27)
 
 
-def test_bed_denser_than_the_law_is_counted_and_warned_once(monkeypatch):
+def test_bed_denser_than_the_law_is_counted_and_warned_once(monkeypatch, loose_law):
     """The fraction equals a count of the densities each step starts from, taken independently."""
     outside, total = [], []
     step = Stepper.step
@@ -58,7 +68,7 @@ def test_bed_denser_than_the_law_is_counted_and_warned_once(monkeypatch):
     monkeypatch.setattr(Stepper, "step", counting_step)
     scene = load_scene("one-sided", TINY)
     with pytest.warns(LawRangeWarning) as record:
-        summary = run_collapse(scene, progress=False)
+        summary = run_collapse(scene, law=loose_law, progress=False)
     assert len([w for w in record if issubclass(w.category, LawRangeWarning)]) == 1
     assert outside[0] == total[0]  # the lattice starts at 0.6 x 2500 = 1500 kg/m3, above the range
     assert summary["law_clamped_fraction"] == sum(outside) / sum(total)
@@ -70,20 +80,33 @@ def test_bed_denser_than_the_law_is_counted_and_warned_once(monkeypatch):
     assert f"[{RHO_LO:.0f}, {RHO_HI:.0f}] kg/m3" in message and "calibrate a law whose density range covers" in message
 
 
-def test_bed_inside_the_range_reports_zero_and_does_not_warn():
+def test_bed_inside_the_range_reports_zero_and_does_not_warn(loose_law):
     scene = load_scene("one-sided", {**TINY, "physics.initial_packing": 0.58})
     with warnings.catch_warnings():
         warnings.simplefilter("error", LawRangeWarning)
-        summary = run_collapse(scene, progress=False)
+        summary = run_collapse(scene, law=loose_law, progress=False)
     assert summary["law_clamped_fraction"] == 0.0
     lo, hi = summary["law_density_visited_kgm3"]
     assert RHO_LO <= lo <= 1450.0 <= hi <= RHO_HI
 
 
-def test_cli_prints_the_warning_as_one_line(tmp_path):
+def test_cli_prints_the_warning_as_one_line(tmp_path, loose_law):
     sets = [arg for key, value in TINY.items() for arg in ("--set", f"{key}={str(value).lower()}")]
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "hybridgran", "collapse", "--scene", "one-sided", *sets, "--out", str(out), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "hybridgran",
+        "collapse",
+        "--scene",
+        "one-sided",
+        *sets,
+        "--law",
+        str(loose_law),
+        "--out",
+        str(out),
+    ]
+    cmd.append("--quiet")
     proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "HYBRIDGRAN_QUIET": "1"})
     assert proc.returncode == 0, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if "warning" in line.lower()]

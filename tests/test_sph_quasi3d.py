@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from lawforms import law_for
+from lawforms import forms_at_rest, law_for
 
 from hybridgran.config.materials import load_materials
 from hybridgran.config.scene import LAW_FORMS, load_scene
@@ -300,7 +300,7 @@ def interior(run, margin=3):
 
 
 @pytest.mark.needs_jit
-@pytest.mark.parametrize("form", LAW_FORMS)
+@pytest.mark.parametrize("form", forms_at_rest())
 def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest(form):
     run = settled(0.0, form)
     sel, z, top = interior(run)

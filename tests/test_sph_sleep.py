@@ -104,10 +104,10 @@ def test_a_bed_at_rest_in_its_box_falls_asleep_and_stays_put(sleeping_bed):
     assert np.max(np.abs(p.sig_s[: p.nf, 2] - ref)[sel] / ref[sel]) < 0.15
 
 
-COLLAPSE = {
+COLLAPSE = {  # to rest: the embedded law's frictional bed stops by ~1.1 s (docs/measurements.md)
     "physics.dimension": 2,
     "sph.spacing_m": 0.004,
-    "sph.t_end_s": 0.6,
+    "sph.t_end_s": 1.5,
     "physics.side_wall_friction": False,
     "output.vtu": False,
     "output.figures": False,

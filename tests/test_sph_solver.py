@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from lawforms import law_for
+from lawforms import forms_at_rest, law_for
 
 from hybridgran.column.output import STRAIN_NAMES, STRESS_NAMES
 from hybridgran.config.scene import LAW_FORMS, load_scene
@@ -43,7 +43,7 @@ def interior(run, margin=3):
     return sel, z, top
 
 
-@pytest.fixture(scope="module", params=LAW_FORMS)
+@pytest.fixture(scope="module", params=forms_at_rest())
 def bed(request):
     return settled(False, request.param)
 

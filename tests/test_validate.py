@@ -90,7 +90,10 @@ def test_validation_json_contract_on_a_tiny_bed(tmp_path):
     assert sph["n_particles"] == nx * nz * 3 and sph["spacing_m"] == 2e-3 and sph["grain_diameter_m"] is None
     cost = saved["cost_ratio"]
     assert cost["dem_grain_diameter_m"] == 2.0e-3
-    assert cost["ratio"] == pytest.approx(finest["wall_time_s"] / sph["wall_time_s"], rel=1e-9)
+    # the headline: the form with the smallest final profile difference
+    best = min((r for r in rows if r["engine"] == "sph"), key=lambda r: r["err_profile_l2_final"])
+    assert cost["law_form"] == best["law_form"]
+    assert cost["ratio"] == pytest.approx(finest["wall_time_s"] / best["wall_time_s"], rel=1e-9)
     # the full-resolution estimate: the paper bed's grains at 200 um, counted here independently
     full = saved["full_resolution_cost"]
     v_grain = math.pi / 6 * 2e-4**3 * (1 + 1.5 * load_materials().size_spread ** 2)

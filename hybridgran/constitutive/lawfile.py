@@ -110,14 +110,17 @@ class Law:
 
     def stress(self, strain, rho_b, branch="loading", sigma0=None):
         """Eqs 1-6 for strains (n, 6) from the reference state, densities (n,) and the reference stress
-        sigma0 (n, 6) (default 0): the stress change sigma - sigma0 (n, 6) in Pa, compressive positive.
-        P of eqs 4-6 is that of the whole stress, sigma0 + the normal stress change; A1..A3 carry
-        :meth:`stress_level_factor` of P0 = |sigma0's normal stresses|."""
+        sigma0 (n, 6): the stress change sigma - sigma0 (n, 6) in Pa, compressive positive. P of eqs
+        4-6 is that of the whole stress, sigma0 + the normal stress change; A1..A3 carry
+        :meth:`stress_level_factor` of P0 = |sigma0's normal stresses|. Without sigma0: the A's as
+        fitted and P that of the change (a version 1 law's reading)."""
         strain = np.atleast_2d(np.asarray(strain, float))
         e_n = np.linalg.norm(strain[:, :3], axis=1)
         e_s = np.linalg.norm(strain[:, 3:], axis=1)
         a = self.coefficients(e_n, e_s, rho_b, branch)
-        sigma0 = np.zeros_like(strain) if sigma0 is None else np.broadcast_to(np.asarray(sigma0, float), strain.shape)
+        if sigma0 is None:  # no reference state given: the A's as fitted (the stress level's reference)
+            return stress_from_coefficients(a, strain)
+        sigma0 = np.broadcast_to(np.asarray(sigma0, float), strain.shape)
         a[:, :3] *= self.stress_level_factor(np.linalg.norm(sigma0[:, :3], axis=1))[:, None]
         return stress_from_coefficients(a, strain, sigma0)
 
