@@ -113,7 +113,7 @@ def _fig1(states, law, path):
         ax.plot_surface(np.log10(E), R, coef, alpha=0.5, cmap="viridis")
         ax.set_xlabel(f"log10 {label}")
         ax.set_ylabel("bulk density (kg/m$^3$)")
-        ax.set_zlabel(f"A{k + 1} ({'Pa' if k < 3 else '-'})")
+        ax.set_zlabel(f"A{k + 1} ({'Pa' if k < 3 else '-'})", labelpad=14)  # clear of the tick labels
         finite = a[sel]
         if finite.size:
             span = np.percentile(np.abs(finite), 98)
