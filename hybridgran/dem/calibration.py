@@ -247,7 +247,7 @@ def _noise_floor(states):
     fluctuations leave to any law of the mean response."""
     szz = np.asarray(states["szz_Pa"]) + np.asarray(states["s0zz_Pa"])
     out = {}
-    for path in sorted(set(np.asarray(states["path"]).tolist()) - {"compression"}):  # "compression": state 0
+    for path in sorted(set(np.asarray(states["path"]).tolist())):
         sel = np.asarray(states["path"]) == path
         target = np.column_stack([states[c] for c in STRESS_COLUMNS[:3]])[sel]
         deviation = szz[sel] - np.asarray(states["normal_stress_Pa"])[sel]

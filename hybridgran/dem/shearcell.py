@@ -330,7 +330,7 @@ def states_of_case(case, run_dir):
         "case": np.full(n, case.name),
         "packing": np.full(n, case.packing),
         "normal_stress_Pa": np.full(n, case.sigma_n_Pa),
-        "path": np.where(loaded, case.path, "compression"),
+        "path": np.full(n, case.path),  # state 0, the path's start, included
         "plate_speed_mps": np.full(n, case.velocity_mps),
         "branch": branch,
         "stage": stage,
