@@ -45,7 +45,7 @@ def test_outputs_follow_the_contract(quick, states, summary):
     assert set(states["packing"]) == {"dense", "settled", "remove5", "remove7"}
     assert set(states["path"]) == {"shear", "lateral"}
     assert set(states["normal_stress_Pa"]) == set(QUICK.normal_stresses_Pa)
-    held = np.asarray(states["heldout"])
+    held = np.asarray(states["heldout"]).astype(str) == "True"  # the CSV's booleans
     np.testing.assert_array_equal(held, np.asarray(states["normal_stress_Pa"]) == QUICK.heldout_stress_Pa)
     for branch in ("loading", "unloading"):
         for group in ("normal", "shear"):
