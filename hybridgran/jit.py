@@ -27,6 +27,33 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp tbb workqueue")
     numba.core.config.reload_config()
 
+
+def others_running(stat_path="/proc/stat"):
+    """Runnable processes on the machine besides this one (the kernel's procs_running, which counts
+    this process too); 0 where /proc/stat cannot be read."""
+    try:
+        for line in Path(stat_path).read_text().splitlines():
+            if line.startswith("procs_running "):
+                return max(0, int(line.split()[1]) - 1)
+    except (OSError, ValueError):
+        pass
+    return 0
+
+
+def wait_policy(busy):
+    """OpenMP's wait policy for a machine with ``busy`` other runnable processes: GNU OpenMP's threads
+    spin between the step's short parallel kernels, which is fastest alone but, beside one CPU-bound
+    process, took the paper bed from 30.0 to 79.6 s; PASSIVE (threads sleep) gave 44.7 s there and
+    33.2 s alone (docs/measurements.md): passive where others run, spinning otherwise."""
+    return "PASSIVE" if busy > 0 else None
+
+
+# chosen once, before the OpenMP runtime starts (its first parallel region); OMP_WAIT_POLICY decides when set
+if "OMP_WAIT_POLICY" not in os.environ:
+    _POLICY = wait_policy(others_running())
+    if _POLICY:
+        os.environ["OMP_WAIT_POLICY"] = _POLICY
+
 # LLVM's fast-math flags that let it fuse multiply-adds, use reciprocals and reorder the pair sums
 # (vectorised); not 'nnan'/'ninf': the blow-up checks must still see NaN and inf.
 FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
