@@ -36,8 +36,8 @@ DEM_QUICK_GRAINS, DEM_QUICK_WALL_S, DEM_QUICK_D_M, DEM_QUICK_T_END_S = 1729, 52.
 DEM_PACKING = 0.6  # assumption: a poured bed of glass beads (the shear cell's settled packing is 0.59)
 # docs/measurements.md, "Calibration": 4 packings x 3 normal stresses x 2 paths + 12 steady runs, 2 jobs
 CALIBRATION_WALL_S = {"quick": 240.0, "paper": 3600.0}
-# docs/measurements.md, "hybridgran run": calibration 70 s, SPH 29 s, LAMMPS 52 s (the report: seconds)
-PIPELINE_WALL_S = 70.0 + 29.0 + 52.0
+# docs/measurements.md, "hybridgran run": calibration 99 s, SPH 33 s, LAMMPS 50 s, report 2 s
+PIPELINE_WALL_S = 99.0 + 33.0 + 50.0 + 2.0
 # hybridgran/bench/suite.py's module docstring: the sizes the suites are chosen for
 BENCH_WALL = {"smoke": "a minute or two", "quick": "about 3 minutes", "full": "one to two hours"}
 LONG_RUN_S = 2 * 3600.0  # a run estimated longer than this is warned of (unless --yes)

@@ -10,7 +10,7 @@ def add_cli(sub):
         help="the default pipeline: calibrate -> SPH collapse -> DEM cross-check -> report",
         description="Runs the quick calibration, the SPH collapse of the scene (quick size) with the law it "
         "fitted, the quick DEM cross-check of the same bed and the report, each in a folder under --out "
-        "(measured: about 2.5 min on 2 cores; docs/measurements.md).",
+        "(measured: about 3 min on 2 cores; docs/measurements.md).",
     )
     add_out(p, "run")
     p.add_argument("--scene", default="one-sided", help="one-sided, two-sided or a scene TOML")
