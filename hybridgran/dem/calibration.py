@@ -50,9 +50,9 @@ def calibrate(
     lammps_time = _run_all(cfg, cases, materials, seed, out_dir, jobs, nprocs, progress and progress_wanted())
 
     runs = [(case, *shearcell.states_of_case(case, out_dir / case.name)) for case in cases]
-    states = _concat([rows for case, rows, *_ in runs if case.path != "steady" and _keeps(case, rows)])
+    states = _concat([rows for case, rows, *_ in runs if case.path != "steady" and len(rows["time_s"]) > 1])
     states["heldout"] = np.asarray(states["normal_stress_Pa"]) == cfg.heldout_stress_Pa
-    mu_points = _mu_i_points(runs, cfg, materials)
+    mu_points = _mu_i_points(runs, materials)
     law, law_data, heldout = _fit_and_test(states, mu_points, cfg, materials, seed)
     law.save(out_dir / "law.json")
     write_csv(out_dir / "states.csv", states)
@@ -132,10 +132,6 @@ def _with_bar(show, desc, fn):
         bar.close()
 
 
-def _keeps(case, rows):
-    return len(rows["time_s"]) > 1
-
-
 def _concat(tables):
     return {k: np.concatenate([np.asarray(t[k]) for t in tables]) for k in tables[0]}
 
@@ -165,7 +161,8 @@ def _fit_and_test(states, mu_points, cfg, materials, seed):
         data = _fit_law(strain, stress, sigma0, rho, branch, level, cfg, materials, seed)
         if mu_i is not None:
             data["mu_i"] = mu_i
-        trials[level] = (Law(data), data, _residuals(Law(data), states))
+        law = Law(data)
+        trials[level] = (law, data, _residuals(law, states))
     key = "heldout.all.loading.normal"
     level = True in trials and trials[True][2].get(key, np.inf) < trials[False][2].get(key, np.inf)
     law, data, by_path = trials[level]
@@ -255,7 +252,7 @@ def _noise_floor(states):
     return out
 
 
-def _mu_i_points(runs, cfg, materials):
+def _mu_i_points(runs, materials):
     """Steady mu = tau_zx / sigma_zz (contact + kinetic stress) and packing against the inertial number
     measured in the cell, I = |d gzx / dt| d / sqrt(sigma_zz / rho_p), over the second half of each steady
     run's shearing (past the peak friction of gamma ~ 0.05-0.1)."""
