@@ -135,13 +135,44 @@ def test_unloading_is_elastic(law):
 
 def test_tension_cut_off(law):
     qs, table = quasi_static(law)
-    sig = np.array([[100.0, 100.0, 100.0, 20.0]])
+    sig = np.zeros((1, 4))
+    intact = np.array([[100.0, 100.0, 100.0, 20.0]])
     strain = np.zeros((1, 4))
     e_acc = np.zeros(1)
     rho = np.array([1500.0])
-    quasi_static_update_2d(0, 10.0, 0.0, 0.0, 10.0, 1e-2, sig, sig, ZERO, strain, e_acc, rho, law.arrays, qs, table)
+    quasi_static_update_2d(0, 10.0, 0.0, 0.0, 10.0, 1e-2, sig, intact, ZERO, strain, e_acc, rho, law.arrays, qs, table)
     assert np.all(sig == 0.0)
+    assert intact[0, 3] == 0.0 and intact[0, 0] == intact[0, 1] == intact[0, 2] < 0.0  # parted: isotropic tension
     assert rho[0] < 1500.0 * math.exp(-0.19)
+
+
+def test_parted_particle_carries_again_at_the_density_where_it_parted(law):
+    """Dilated from 800 Pa isotropic and re-compacted along the same path, a particle carries no stress
+    below the density where its mean stress reached zero, rho0 exp(-p0/K) with K = (A1 + 2 A2)/3 (the
+    bulk modulus, constant below the law's density range), and is back at 800 Pa at rho0."""
+    qs, table = quasi_static(law)
+    rho0 = 0.55 * qs.rho_particle
+    assert rho0 < qs.rho_lo  # K constant along the path
+    a1, a2, _ = moduli_at(table, qs, rho0)
+    k = (a1 + 2.0 * a2) / 3.0
+    rho_parted = rho0 * math.exp(-800.0 / k)
+    sig = np.zeros((1, 4))
+    intact = np.full((1, 4), 800.0)
+    intact[0, 3] = 0.0
+    rho = np.array([rho0])
+    rate, steps = 0.5, 200
+    dt = math.log(rho0 / (0.45 * qs.rho_particle)) / (2 * rate * steps)  # to phi = 0.45 and back
+    seen = []
+    for sign in [1.0] * steps + [-1.0] * steps:
+        quasi_static_update_2d(0, sign * rate, 0.0, 0.0, sign * rate, dt, sig, intact, ZERO, np.zeros((1, 4)),
+                               np.zeros(1), rho, law.arrays, qs, table)  # fmt: skip
+        seen.append((rho[0], sig[0, :3].mean()))
+    rho_s, p_s = np.array(seen).T
+    margin = 1e-6 * rho_parted
+    assert np.all(p_s[rho_s < rho_parted - margin] == 0.0)
+    assert np.all(p_s[rho_s > rho_parted + margin] > 0.0)
+    assert rho[0] == pytest.approx(rho0, rel=1e-12)
+    assert intact[0, :3].mean() == pytest.approx(800.0, rel=1e-9)
 
 
 def test_packing_factor():
@@ -218,4 +249,5 @@ def test_loose_cycling_does_not_ratchet(law):
                     table,
                 )
     assert intact[0, :3].mean() < 2 * a1 * amp
-    np.testing.assert_allclose(sig, packing_factor(rho[0] / qs.rho_particle, qs) * intact, rtol=1e-12)
+    carried = intact[0, :3].mean() > 0.0  # else parted: no output
+    np.testing.assert_allclose(sig, carried * packing_factor(rho[0] / qs.rho_particle, qs) * intact, rtol=1e-12)

@@ -29,8 +29,9 @@ Packing multiplier (all forms)
 Below phi_c (0.523, simple cubic) the paper multiplies the quasi-static stress by
 f(phi) = (phi/phi_c)^n, n = 6 (section 4): a plain, reversible multiplier, sig = f(phi) sig_int.
 A loose particle that re-compacts gets its intact stress back. The intact stress is still
-cohesionless: where its mean is not compressive it is zero (below); in the paper form that is a
-cut-off of the output only (the strain is kept), so re-compaction restores it.
+cohesionless: where its mean is not compressive the output is zero (below). In every form that is a
+cut-off of the output only: the paper form keeps the strain, the others the tension (a parted
+particle), so material carries stress again only once it is back at the density where it parted.
 
 ``law.form = "paper"``: eqs 1-6 as written
 ------------------------------------------
@@ -91,7 +92,14 @@ Choices the paper leaves open, and why:
   Radial return of the deviator (no plastic volume change: the shear cell's dilatancy is not
   modelled), elastic inside the cone.
   e_acc = sum sqrt(2 d_e':d_e') is the accumulated equivalent shear strain;
-* cohesionless tension cut-off: p <= 0 resets the intact stress to zero (Bui et al. 2008, 3.3).
+* cohesionless tension cut-off: where the trial p <= 0 the particle has parted: its output stress
+  is zero and its intact stress isotropic, p_int = its mean when it parted plus the bulk modulus
+  (A1 + 2 A2)/3 times the volumetric strain since, ln(rho/rho_parted) from the density (so the
+  density floor bounds it); it carries stress again once re-compaction brings p_int above zero.
+  Bui et al. (2008, 3.3) reset the stress to zero instead; then the stress-free density is
+  wherever a particle last parted, and material loosened in the flow (down to phi ~ 0.25) stays
+  loose at rest with no force to re-compact it: 14-17 % of the paper bed's deposit below phi = 0.5
+  (docs/measurements.md). Keeping the tension makes the stress-free density that of the bed.
 
 A law whose small-strain moduli are not usable (non-positive A1 or A4, A2 >= A1) falls back to
 robust secant values of the same law: the median of A1, A2 over the valid normal-strain range and
@@ -370,6 +378,14 @@ def branch_moduli(law, e_n, e_s, rho, unload_n, unload_s):
 
 
 @numba.njit(**JIT)
+def parted_mean_stress(trace_old, a1, a2, rho_old, rho_new):
+    """Mean intact stress of a parted particle after a step: the old mean plus the bulk modulus
+    (A1 + 2 A2)/3 times the volumetric strain the density records, ln(rho_new/rho_old): the trial's
+    mean, save that the density floor bounds the tension a spray can store."""
+    return trace_old / 3.0 + (a1 + 2.0 * a2) / 3.0 * math.log(rho_new / rho_old)
+
+
+@numba.njit(**JIT)
 def new_density(rho, trace_l, dt, qs):
     """Continuity over one step, floored at PHI_MIN."""
     return max(rho * math.exp(-trace_l * dt), PHI_MIN * qs.rho_particle)
@@ -405,8 +421,10 @@ def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, sig_int, sig0, strain
     de = (d_exx - m) ** 2 + m * m + (d_ezz - m) ** 2 + 0.5 * d_g * d_g
     e_new = e_acc[i] + math.sqrt(2.0 * de)
     p = (nx + ny + nz) / 3.0
-    if p <= 0.0:
-        nx = ny = nz = nt = 0.0
+    rho_new = new_density(rho[i], dxx + dzz, dt, qs)
+    if p <= 0.0:  # parted: isotropic tension kept, none of it output (module docstring)
+        nx = ny = nz = parted_mean_stress(sig_int[i, 0] + sig_int[i, 1] + sig_int[i, 2], a1, a2, rho[i], rho_new)
+        nt = 0.0
     else:
         ax = nx - p
         ay = ny - p
@@ -419,8 +437,7 @@ def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, sig_int, sig0, strain
             ny = p + r * ay
             nz = p + r * az
             nt = r * nt
-    rho_new = new_density(rho[i], dxx + dzz, dt, qs)
-    f = packing_factor(rho_new / qs.rho_particle, qs)
+    f = packing_factor(rho_new / qs.rho_particle, qs) if p > 0.0 else 0.0
     sig_int[i, 0] = nx
     sig_int[i, 1] = ny
     sig_int[i, 2] = nz
@@ -434,7 +451,7 @@ def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, sig_int, sig0, strain
     strain[i, 3] += d_g
     e_acc[i] = e_new
     rho[i] = rho_new
-    p_new = math.sqrt(nx * nx + ny * ny + nz * nz)
+    p_new = math.sqrt(nx * nx + ny * ny + nz * nz) if p > 0.0 else 0.0
     return max(a1, a4 * max(p_new, qs.p_floor), 1e-300) / rho_c
 
 
@@ -542,8 +559,10 @@ def quasi_static_update_3d(i, L, dt, sig, sig_int, sig0, strain, e_acc, rho, law
     de = (de0 - m) ** 2 + (de1 - m) ** 2 + (de2 - m) ** 2 + 0.5 * (dg01 * dg01 + dg12 * dg12 + dg20 * dg20)
     e_new = e_acc[i] + math.sqrt(2.0 * de)
     p = (n0 + n1 + n2) / 3.0
-    if p <= 0.0:
-        n0 = n1 = n2 = t01 = t12 = t20 = 0.0
+    rho_new = new_density(rho[i], l00 + l11 + l22, dt, qs)
+    if p <= 0.0:  # parted: isotropic tension kept, none of it output (module docstring)
+        n0 = n1 = n2 = parted_mean_stress(s00 + s11 + s22, a1, a2, rho[i], rho_new)
+        t01 = t12 = t20 = 0.0
     else:
         b0 = n0 - p
         b1 = n1 - p
@@ -558,8 +577,7 @@ def quasi_static_update_3d(i, L, dt, sig, sig_int, sig0, strain, e_acc, rho, law
             t01 *= r
             t12 *= r
             t20 *= r
-    rho_new = new_density(rho[i], l00 + l11 + l22, dt, qs)
-    f = packing_factor(rho_new / qs.rho_particle, qs)
+    f = packing_factor(rho_new / qs.rho_particle, qs) if p > 0.0 else 0.0
     _store_6(sig_int, sig, i, f, n0, n1, n2, t01, t12, t20)
     strain[i, 0] += de0
     strain[i, 1] += de1
@@ -569,7 +587,7 @@ def quasi_static_update_3d(i, L, dt, sig, sig_int, sig0, strain, e_acc, rho, law
     strain[i, 5] += dg20
     e_acc[i] = e_new
     rho[i] = rho_new
-    p_new = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    p_new = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2) if p > 0.0 else 0.0
     return max(a1, a4 * max(p_new, qs.p_floor), 1e-300) / rho_c
 
 
