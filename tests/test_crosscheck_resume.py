@@ -96,7 +96,7 @@ def test_a_stopped_cross_check_resumes_to_the_uninterrupted_result(tmp_path, uni
 @pytest.mark.slow
 @pytest.mark.lammps
 def test_a_sigkilled_cross_check_resumes_to_the_same_bytes(tmp_path, uninterrupted):
-    """hybridgran (and with it, PR_SET_PDEATHSIG, its lmp) killed at a random moment after the first
+    """hybridgran (and with it, by PR_SET_PDEATHSIG, its lmp) killed at a random moment after the first
     restart file, possibly while it writes one; ``--resume`` then gives the uninterrupted bytes."""
     full_dir, _ = uninterrupted
     out = tmp_path / "cut"
@@ -110,16 +110,9 @@ def test_a_sigkilled_cross_check_resumes_to_the_same_bytes(tmp_path, uninterrupt
     time.sleep(delay)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    time.sleep(0.5)  # the kernel's SIGKILL of the lmp launcher, on its parent's death
-    # the wheel's LAMMPS binary, the launcher's own child, may work on: a resume is refused until it ends
-    left = collapse.processes_in(out / "dem")
-    if left:
-        with pytest.raises(InputError, match="of the stopped run still work there"):
-            collapse.run_crosscheck("lammps", "one-sided", "quick", TINY, out_dir=out, resume=True)
-        for pid in left:
-            os.kill(pid, signal.SIGKILL)
-        end = time.monotonic() + 10
-        while collapse.processes_in(out / "dem") and time.monotonic() < end:
-            time.sleep(0.05)
+    end = time.monotonic() + 5.0  # the kernel's SIGKILL of lmp, on its parent's death
+    while collapse.processes_in(out / "dem") and time.monotonic() < end:
+        time.sleep(0.05)
+    assert collapse.processes_in(out / "dem") == []  # nothing of the killed run writes on
     assert main([*argv, "--resume"]) == 0, f"killed {delay:.2f} s after the first restart file"
     same_outputs(full_dir, out)

@@ -180,7 +180,11 @@ def test_the_dem_memory_estimate_holds_at_a_size_it_was_not_measured_at(tmp_path
     cmd = engine.command(engines.deck_path(engine.deck_name), variables)
     peak = int(
         subprocess.run(
-            [sys.executable, "-c", MEASURE_LMP, str(tmp_path), *cmd], capture_output=True, text=True, check=True
+            [sys.executable, "-c", MEASURE_LMP, str(tmp_path), *cmd],
+            env=engine.environment(),
+            capture_output=True,
+            text=True,
+            check=True,
         ).stdout
     )
     placed = int(re.search(r"HYBRIDGRAN grains (\d+)", (tmp_path / "log.lammps").read_text()).group(1))

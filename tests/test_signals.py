@@ -1,5 +1,6 @@
 """SIGINT and SIGTERM end hybridgran's whole process tree with one line and a resumable state; an
-engine child never outlives hybridgran, not even a SIGKILL of it (hybridgran.io.children)."""
+engine never outlives hybridgran, not even a SIGKILL of it (hybridgran.io.children, and the binary
+started directly: hybridgran.engines.lammps)."""
 
 import os
 import signal
@@ -137,6 +138,48 @@ def test_sigterm_to_a_crosscheck_ends_its_lammps(tmp_path):
         == "hybridgran crosscheck: stopped by SIGTERM; with LAMMPS, --resume continues from its last restart file"
     )
     assert gone(list(engine))
+
+
+def engine_processes(run_dir):
+    """{pid: command name} of the live processes working in ``run_dir`` (orphans under PID 1 included)."""
+    from hybridgran.dem.collapse import processes_in
+
+    found = {}
+    for pid in processes_in(run_dir):
+        try:
+            found[pid] = Path(f"/proc/{pid}/comm").read_text().strip()
+        except OSError:
+            continue
+    return {pid: name for pid, name in found.items() if alive(pid)}
+
+
+@pytest.mark.lammps
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_a_sigkill_of_a_crosscheck_leaves_no_engine_process(tmp_path, ranks):
+    """SIGKILL leaves hybridgran no moment to end its engine: the kernel's parent-death signal must reach
+    the engine's binary itself (not a launcher in front of it) or mpirun, whose Hydra proxies then end the
+    ranks. Every process working in the run's engine folder is gone within a few seconds."""
+    cmd = [sys.executable, "-m", "hybridgran", "crosscheck", "--engine", "lammps", "--scene", "one-sided"]
+    proc = subprocess.Popen([*cmd, "--np", str(ranks), "--out", str(tmp_path)], env=ENV, stderr=subprocess.DEVNULL)
+    wanted = {"lmp": ranks, **({"mpirun": 1, "hydra_pmi_proxy": 1} if ranks > 1 else {})}
+    end, engine = time.perf_counter() + 120, {}
+    while proc.poll() is None and time.perf_counter() < end:
+        engine = engine_processes(tmp_path / "dem")
+        names = list(engine.values())
+        if all(names.count(name) >= n for name, n in wanted.items()):
+            break
+        time.sleep(0.1)
+    assert sorted(engine.values()) == sorted(name for name, n in wanted.items() for _ in range(n))
+    time.sleep(1.0)  # the engine is settling the bed
+    proc.kill()
+    proc.wait(timeout=10)
+    end = time.perf_counter() + 5.0
+    while engine_processes(tmp_path / "dem") and time.perf_counter() < end:
+        time.sleep(0.05)
+    left = engine_processes(tmp_path / "dem")
+    for pid in left:  # not to leave them running past the test
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"still running after a SIGKILL of hybridgran: {left}"
 
 
 def test_a_finished_run_with_figures_prints_no_traceback(tmp_path):

@@ -40,9 +40,10 @@ def dem_overhead(scene, settings, work_dir, preset="quick", timeout_s=600, repea
 
     lammps = engines.get("lammps")
     if not lammps.available():
-        return {"status": "skipped", "reason": "LAMMPS Python module / lmp launcher not installed"}
+        return {"status": "skipped", "reason": "LAMMPS Python module / lmp binary not installed"}
     work_dir = Path(work_dir)
-    subprocess.run([lammps.executable(), "-h"], capture_output=True, timeout=60)  # shared libraries into the page cache
+    # the shared libraries into the page cache
+    subprocess.run([lammps.executable(), "-h"], env=lammps.environment(), capture_output=True, timeout=60)
     runs = []
     for r in range(repeats):
         ours = _crosscheck_run(scene, settings, preset, work_dir / f"ours{r}", timeout_s)
@@ -144,9 +145,7 @@ def _bare_lmp_run(scene, settings, preset, out_dir, timeout_s):
     out_dir.mkdir(parents=True, exist_ok=True)
     cpu0 = _children_cpu_s()
     start = time.perf_counter()
-    proc = subprocess.run(
-        cmd, cwd=out_dir, env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True, text=True, timeout=timeout_s
-    )
+    proc = subprocess.run(cmd, cwd=out_dir, env=lammps.environment(), capture_output=True, text=True, timeout=timeout_s)
     wall = time.perf_counter() - start
     if proc.returncode != 0:
         return {"status": "failed", "reason": f"bare lmp exit {proc.returncode}"}

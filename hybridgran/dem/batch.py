@@ -4,9 +4,10 @@
 The script's ``#SBATCH`` lines (nodes, tasks, time) are comments to bash, so the same file runs
 under ``sbatch`` on a cluster and under plain ``bash`` on one machine. It runs the deck's own
 command line (the engine's mpirun, ``-np $SLURM_NTASKS`` or the ranks asked for, the host file when
-given, every ``-var`` value written out), then ``python -m hybridgran.dem.batch OUT`` reads the dumps
-into the outputs ``hybridgran crosscheck`` writes (summary.json, profiles.csv, packing maps), with the
-deck's wall time. The paths in the script are those of the machine that wrote it.
+given, every ``-var`` value written out; the engine's environment exported before it), then
+``python -m hybridgran.dem.batch OUT`` reads the dumps into the outputs ``hybridgran crosscheck``
+writes (summary.json, profiles.csv, packing maps), with the deck's wall time. The paths in the
+script are those of the machine that wrote it.
 
 Assumptions, stated: ``--time`` is twice the estimate of :func:`hybridgran.cli.estimates.dem_wall_s`
 plus 10 minutes (the estimate varies by a third on one machine); ``--nodes`` is the ranks over
@@ -15,6 +16,7 @@ plus 10 minutes (the estimate varies by a third on one machine); ``--nodes`` is 
 
 import json
 import math
+import os
 import shlex
 import sys
 import time
@@ -32,6 +34,13 @@ def slurm_time(seconds):
     """SLURM's --time as H:MM:SS."""
     seconds = int(math.ceil(seconds))
     return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+
+
+def engine_exports(engine):
+    """``export`` lines for what the engine's environment sets beyond this one's (library paths,
+    OpenMP threads): the script's command line is the engine's binary, not a launcher that sets them."""
+    env = engine.environment()
+    return [f"export {k}={shlex.quote(v)}" for k, v in env.items() if os.environ.get(k) != v]
 
 
 def write_slurm(
@@ -84,6 +93,7 @@ def write_slurm(
         "set -euo pipefail",
         f"NP=${{SLURM_NTASKS:-{nprocs}}}",
         f'export PYTHONPATH={shlex.quote(str(package_root))}"${{PYTHONPATH:+:$PYTHONPATH}}"',
+        *engine_exports(run.engine),
         f"mkdir -p {shlex.quote(str(run.run_dir.resolve()))} && cd {shlex.quote(str(run.run_dir.resolve()))}",
         "started=$EPOCHREALTIME",
         " ".join(cmd),

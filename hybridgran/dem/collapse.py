@@ -282,7 +282,12 @@ def restart_step(engine, path):
     text = f"read_restart {Path(path).name}\nprint 'HYBRIDGRAN restart step $(step)'\n"
     try:
         proc = subprocess.run(
-            [engine.require(), "-log", "none"], input=text, cwd=Path(path).parent, capture_output=True, text=True
+            [engine.require(), "-log", "none"],
+            input=text,
+            cwd=Path(path).parent,
+            env=engine.environment(),
+            capture_output=True,
+            text=True,
         )
     except OSError:
         return None
@@ -307,8 +312,8 @@ def prepare_resume(engine, run_dir, dt):
     """The newest readable restart file of the cross-check in ``run_dir`` (its name, the deck's
     ``resume``); the dumps and status lines written after it are removed (they are written again, and a
     dump the kill cut short would otherwise be read) and the log kept as ``log.<step>.lammps``.
-    Refused while a process of the stopped run still works there (after a SIGKILL of hybridgran the
-    LAMMPS wheel's binary outlives its ``lmp`` launcher): it would keep writing dumps and restart files."""
+    Refused while a process of the stopped run still works there (a batch job's engine, or one started
+    by another hybridgran): it would keep writing dumps and restart files."""
     running = processes_in(run_dir)
     if running:
         raise InputError(

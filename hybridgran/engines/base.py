@@ -1,6 +1,6 @@
 """What every engine shares: the command line ``exe -in deck -log log -var k v ...`` (under the
-engine's own mpirun for several ranks or a host file), the run that follows the log's thermo steps, and the
-deck's ERROR line when it fails."""
+engine's own mpirun for several ranks or a host file) and the environment it runs in, the run that
+follows the log's thermo steps, and the deck's ERROR line when it fails."""
 
 import os
 import re
@@ -39,6 +39,11 @@ class Engine:
         ``hostfile`` lists (the launcher's own host-file format) when one is given."""
         raise NotImplementedError
 
+    def environment(self):
+        """The environment the engine's processes run in: hybridgran's, with one OpenMP thread a rank
+        (the decks are parallel by MPI ranks). Every place that starts the engine uses it."""
+        return dict(os.environ, OMP_NUM_THREADS="1")
+
     def screen(self, workdir):
         """File the engine's screen output goes to (None: discarded)."""
 
@@ -68,20 +73,21 @@ class Engine:
         workdir = Path(workdir)
         workdir.mkdir(parents=True, exist_ok=True)
         log = workdir / self.log_name
-        returncode, stderr, wall = run_logged(cmd, workdir, log, progress, screen=self.screen(workdir))
+        env, screen = self.environment(), self.screen(workdir)
+        returncode, stderr, wall = run_logged(cmd, workdir, log, progress, screen=screen, env=env)
         if returncode != 0:
             raise EngineError(f"{self.label} failed in {workdir} (exit {returncode}): {deck_error(log, stderr)}")
         return wall
 
 
-def run_logged(cmd, workdir, log, progress=None, screen=None):
-    """Run an engine command in ``workdir``, calling ``progress(step)`` from its log's thermo lines.
+def run_logged(cmd, workdir, log, progress=None, screen=None, env=None):
+    """Run an engine command in ``workdir`` (in ``env``, default hybridgran's environment), calling
+    ``progress(step)`` from its log's thermo lines.
 
     Screen output goes to the file ``screen`` (or is discarded). Returns (exit code, stderr, wall s).
     Any exception here (one raised by ``progress``, Ctrl-C, SIGTERM) ends the engine's whole process
     group (:mod:`hybridgran.io.children`) and propagates; the engine also dies with hybridgran.
     """
-    env = dict(os.environ, OMP_NUM_THREADS="1")
     start = time.perf_counter()
     with open(screen or os.devnull, "w") as out:
         proc = children.start(cmd, cwd=workdir, env=env, stdout=out, stderr=subprocess.PIPE, text=True)
