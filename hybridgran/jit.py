@@ -48,11 +48,29 @@ def wait_policy(busy):
     return "PASSIVE" if busy > 0 else None
 
 
-# chosen once, before the OpenMP runtime starts (its first parallel region); OMP_WAIT_POLICY decides when set
-if "OMP_WAIT_POLICY" not in os.environ:
-    _POLICY = wait_policy(others_running())
-    if _POLICY:
-        os.environ["OMP_WAIT_POLICY"] = _POLICY
+# the policy hybridgran chose, set beside OMP_WAIT_POLICY: child processes inherit both (a bench's cases,
+# a sweep's), and a child that finds the two equal chooses again for the machine as it finds it
+CHOSEN_POLICY = "HYBRIDGRAN_OMP_WAIT_POLICY"
+
+
+def choose_wait_policy(environ, busy):
+    """Set OMP_WAIT_POLICY in ``environ`` for ``busy`` other runnable processes (:func:`wait_policy`;
+    unset: spinning) and return it; a value the user set is kept. One that a parent hybridgran chose
+    (marked by :data:`CHOSEN_POLICY`) is not the user's: it described the parent's moment."""
+    policy = environ.get("OMP_WAIT_POLICY")
+    if policy is not None and policy != environ.get(CHOSEN_POLICY):
+        return policy
+    chosen = wait_policy(busy)
+    for name in ("OMP_WAIT_POLICY", CHOSEN_POLICY):
+        if chosen:
+            environ[name] = chosen
+        else:
+            environ.pop(name, None)
+    return chosen
+
+
+# chosen once, before the OpenMP runtime starts (its first parallel region)
+choose_wait_policy(os.environ, others_running())
 
 # LLVM's fast-math flags that let it fuse multiply-adds, use reciprocals and reorder the pair sums
 # (vectorised); not 'nnan'/'ninf': the blow-up checks must still see NaN and inf.
