@@ -226,6 +226,45 @@ def test_pair_counts_of_ours_and_of_the_peer_are_the_same_definition():
     assert pairs_within(pos, n_moving, 2 * h) == brute
 
 
+def test_shared_machine_times_alternate_runs_beside_a_process_that_runs_then(tmp_path, monkeypatch):
+    """Each 'beside' run starts while the busy child is runnable (what hybridgran.jit reads at import,
+    /proc/stat procs_running), which is gone after it; the ratio is of the medians of each kind, the
+    untimed warm-up left out."""
+    from hybridgran.bench import shared_machine as sm
+    from hybridgran.jit import others_running
+
+    seen, busy_pids = [], []
+
+    def fake_case(label, scene, settings, out_dir, timeout_s, threads):
+        busy = [int(p.name) for p in Path("/proc").glob("[0-9]*") if _cmdline(p) == list(sm.BUSY)]
+        seen.append((label, others_running(), busy))
+        busy_pids.extend(busy)
+        wall = {"warmup": 99.0, "alone0": 10.0, "beside0": 25.0, "alone1": 12.0, "beside1": 19.0}[label]
+        summary = {"wall_time_s": wall, "n_particles": 9, "n_steps": 5}
+        return RunResult(label, out_dir, "ok", wall + 1.0, summary=summary)
+
+    monkeypatch.setattr(sm, "run_collapse_case", fake_case)
+    out = sm.shared_machine("one-sided", {}, tmp_path, repeats=2, say=lambda text: None)
+    assert [label for label, _, _ in seen] == ["warmup", "alone0", "beside0", "alone1", "beside1"]
+    for label, running, busy in seen:
+        if label.startswith("beside"):
+            assert running >= 1 and len(busy) == 1, (label, running, busy)
+        else:
+            assert busy == []
+    assert not any(Path(f"/proc/{pid}").exists() and _cmdline(Path(f"/proc/{pid}")) for pid in busy_pids)
+    assert (out["wall_alone_s"], out["wall_beside_s"]) == (11.0, 22.0)
+    assert out["ratio"] == 2.0 and out["target_met"] and out["repeats"] == 2
+    out = sm.summarise([{**r, "wall_time_s": r["wall_time_s"] * (1.5 if r["beside"] else 1)} for r in out["runs"]])
+    assert out["ratio"] == 3.0 and not out["target_met"]
+
+
+def _cmdline(proc_dir):
+    try:
+        return (proc_dir / "cmdline").read_bytes().decode(errors="replace").split("\0")[:-1]
+    except OSError:
+        return None
+
+
 def test_suites_are_what_the_issue_asks():
     for name in ("quick", "full"):
         s = SUITES[name]
@@ -340,6 +379,12 @@ def test_quick_sections_content(quick):
         assert oh["bare_n_steps"] == oh["n_steps"] > 0  # the bare run ran the very same deck
         assert oh["in_run_overhead_s"] > 0 and oh["ours_cpu_time_s"] > 0 and oh["bare_lmp_cpu_time_s"] > 0
         assert oh["overhead_s"] == pytest.approx(oh["ours_wall_time_s"] - oh["bare_lmp_wall_time_s"])
+    sm = data["shared_machine"]
+    assert sm["repeats"] == SUITES["quick"].shared_machine_repeats >= 2 and len(sm["runs"]) == 2 * sm["repeats"]
+    assert [r["beside"] for r in sm["runs"]] == [False, True] * sm["repeats"]  # alternating
+    assert len({r["n_steps"] for r in sm["runs"]}) == 1  # the same run each time
+    assert sm["ratio"] == pytest.approx(sm["wall_beside_s"] / sm["wall_alone_s"])
+    assert sm["target_met"] == (sm["ratio"] <= sm["ratio_target"])
     st = data["stability"]
     assert st["n_cases"] == sum(st["counts"].values()) and st["n_cases"] >= 8
     pp = data["memory"]["postprocess"]

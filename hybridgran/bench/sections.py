@@ -1,6 +1,6 @@
 """The bench's sections by name (:data:`SECTIONS`): the convergence studies
 (:mod:`hybridgran.bench.convergence`), throughput (with the PySPH peer), memory, the DEM overhead,
-the stability sweep and the skips."""
+the SPH collapse on a shared machine, the stability sweep and the skips."""
 
 from dataclasses import asdict, replace
 
@@ -77,6 +77,21 @@ def dem_overhead(ctx):
     }
 
 
+def shared_machine(ctx):
+    from hybridgran.bench.shared_machine import shared_machine as measure
+
+    s = ctx.suite
+    ctx.say("SPH collapse alone and beside a busy process")
+    return measure(
+        s.shared_machine_scene,
+        s.shared_machine_settings,
+        ctx.work / "shared_machine",
+        repeats=s.shared_machine_repeats,
+        timeout_s=s.case_timeout_s,
+        say=ctx.say,
+    )
+
+
 # ---- stability and skips ----------------------------------------------------------------------------------
 def stability(ctx):
     from hybridgran.bench.stability import build_cases, map_cases, summarise
@@ -114,9 +129,10 @@ SECTIONS = {
     "throughput": throughput,
     "memory": memory,
     "dem_overhead": dem_overhead,
+    "shared_machine": shared_machine,
     "stability": stability,
     "skips": skips,
 }
 
 
-SPH_SECTIONS = ("sph_convergence", "throughput", "memory", "stability", "skips")
+SPH_SECTIONS = ("sph_convergence", "throughput", "memory", "shared_machine", "stability", "skips")

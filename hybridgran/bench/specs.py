@@ -63,6 +63,9 @@ class Suite:
     dem_grid: tuple = ()  # (grain diameter, dt factor), coarse to fine
     dem_default: tuple = (SCHEMA["dem.grain_diameter_m"].default, SCHEMA["dem.dt_factor"].default)  # the scenes'
     dem_overhead: bool = True
+    shared_machine_scene: str = "one-sided"  # the SPH collapse timed alone and beside a busy process
+    shared_machine_settings: dict = field(default_factory=dict)
+    shared_machine_repeats: int = 2  # alternating runs of each kind
     shear_grid: tuple = ()  # ({ShearPreset overrides}, ...) ; reference first
     peer: bool = False
     case_timeout_s: float = 300.0
@@ -90,6 +93,7 @@ SUITES = {
         reference_repeats=1,
         skip_repeats=1,
         skip_spread_repeats=1,
+        shared_machine_settings={**MINI_BED, **QUIET, "sph.t_end_s": 0.04, "physics.settle_time_s": 0.01},
         case_timeout_s=180,
     ),
     "quick": Suite(
@@ -118,6 +122,7 @@ SUITES = {
         dem_grid=((1.8e-3, 0.2), (1.5e-3, 0.4), (1.5e-3, 0.2), (1.2e-3, 0.2)),
         skip_repeats=3,
         skip_spread_repeats=2,
+        shared_machine_settings={**QUIET, "physics.settle_time_s": 0.01, "sph.t_end_s": 0.15},  # a short run
         case_timeout_s=300,
     ),
     "full": Suite(
@@ -155,6 +160,7 @@ SUITES = {
             {"velocity_mps": 0.01, "natoms": 6000},
         ),
         peer=True,
+        shared_machine_settings=QUIET,  # the paper bed to rest, as `hybridgran collapse` runs it
         case_timeout_s=3600,
     ),
 }

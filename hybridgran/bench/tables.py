@@ -309,6 +309,14 @@ def readme_table(data):
             f"{_fmt(oh['overhead_rel'], '.1%')} ({_fmt(oh.get('overhead_s'), '.1f', ' s')} of "
             f"{_fmt(oh.get('bare_lmp_wall_time_s'), '.0f', ' s')}{extra}) | <= 5 % |"
         )
+    sm = data.get("shared_machine") or {}
+    if sm.get("ratio") is not None:
+        lines.append(
+            f"| SPH collapse beside one CPU-bound process / alone ({sm['n_particles']:.0f} particles, "
+            f"{sm['threads']} threads, median of {sm['repeats']} alternating pairs) | {_fmt(sm['ratio'], '.2f', ' x')} "
+            f"({_fmt(sm['wall_beside_s'], '.1f', ' s')} / {_fmt(sm['wall_alone_s'], '.1f', ' s')}) | "
+            f"<= {sm['ratio_target']:g} x |"
+        )
     st = data.get("stability") or {}
     if st.get("counts"):
         c = st["counts"]
