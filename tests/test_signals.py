@@ -98,48 +98,6 @@ def test_no_engine_process_outlives_hybridgran(tmp_path, sig):
         os.kill(grandchild, signal.SIGKILL)  # is the engine's to end (mpirun's proxies end their ranks)
 
 
-def descendants(pid):
-    """PIDs of the processes below ``pid`` (from /proc), with their command names."""
-    parent, name = {}, {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            text = stat.read_text()
-        except OSError:
-            continue
-        head, tail = text.rsplit(")", 1)
-        child = int(stat.parent.name)
-        parent[child], name[child] = int(tail.split()[1]), head.split("(", 1)[1]
-    found, frontier = {}, [pid]
-    while frontier:
-        p = frontier.pop()
-        for child, ppid in parent.items():
-            if ppid == p and child not in found:
-                found[child] = name[child]
-                frontier.append(child)
-    return found
-
-
-@pytest.mark.lammps
-def test_sigterm_to_a_crosscheck_ends_its_lammps(tmp_path):
-    """The real engine: once an lmp process runs under hybridgran, SIGTERM leaves none (about 4 s)."""
-    cmd = [sys.executable, "-m", "hybridgran", "crosscheck", "--engine", "lammps", "--scene", "one-sided"]
-    proc = subprocess.Popen([*cmd, "--out", str(tmp_path)], env=ENV, stderr=subprocess.PIPE, text=True)
-    end, engine = time.perf_counter() + 120, {}
-    while not engine and proc.poll() is None and time.perf_counter() < end:
-        engine = {p: n for p, n in descendants(proc.pid).items() if n.startswith("lmp")}
-        time.sleep(0.1)
-    assert engine, "no lmp process started"
-    time.sleep(1.0)  # the engine is settling the bed
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 128 + signal.SIGTERM
-    assert (
-        err.strip().splitlines()[-1]
-        == "hybridgran crosscheck: stopped by SIGTERM; with LAMMPS, --resume continues from its last restart file"
-    )
-    assert gone(list(engine))
-
-
 def engine_processes(run_dir):
     """{pid: command name} of the live processes working in ``run_dir`` (orphans under PID 1 included)."""
     from hybridgran.dem.collapse import processes_in
@@ -153,33 +111,57 @@ def engine_processes(run_dir):
     return {pid: name for pid, name in found.items() if alive(pid)}
 
 
+def start_crosscheck(out, ranks, stderr):
+    """A real LAMMPS cross-check of the quick one-sided bed on ``ranks`` ranks, once its engine runs:
+    (the hybridgran process, {pid: name} of the engine's processes: lmp ranks, mpirun and its proxy)."""
+    cmd = [sys.executable, "-m", "hybridgran", "crosscheck", "--engine", "lammps", "--scene", "one-sided"]
+    proc = subprocess.Popen([*cmd, "--np", str(ranks), "--out", str(out)], env=ENV, stderr=stderr, text=True)
+    wanted = sorted(["lmp"] * ranks + (["hydra_pmi_proxy", "mpirun"] if ranks > 1 else []))
+    end, engine = time.perf_counter() + 120, {}
+    while sorted(engine.values()) != wanted and proc.poll() is None and time.perf_counter() < end:
+        time.sleep(0.1)
+        engine = engine_processes(out / "dem")
+    assert sorted(engine.values()) == wanted
+    time.sleep(1.0)  # the engine is settling the bed
+    return proc, engine
+
+
+def none_left(run_dir, within_s=5.0):
+    """Whether every process working in ``run_dir`` ends within ``within_s``; any left is killed."""
+    end = time.perf_counter() + within_s
+    while engine_processes(run_dir) and time.perf_counter() < end:
+        time.sleep(0.05)
+    left = engine_processes(run_dir)
+    for pid in left:  # not to leave them running past the test
+        os.kill(pid, signal.SIGKILL)
+    return not left
+
+
+@pytest.mark.lammps
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_sigterm_to_a_crosscheck_ends_its_lammps(tmp_path, ranks):
+    """The real engine: once it runs under hybridgran, SIGTERM leaves no process of it."""
+    proc, engine = start_crosscheck(tmp_path, ranks, subprocess.PIPE)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert (
+        err.strip().splitlines()[-1]
+        == "hybridgran crosscheck: stopped by SIGTERM; with LAMMPS, --resume continues from its last restart file"
+    )
+    assert gone(list(engine)) and none_left(tmp_path / "dem")
+
+
 @pytest.mark.lammps
 @pytest.mark.parametrize("ranks", [1, 2])
 def test_a_sigkill_of_a_crosscheck_leaves_no_engine_process(tmp_path, ranks):
     """SIGKILL leaves hybridgran no moment to end its engine: the kernel's parent-death signal must reach
     the engine's binary itself (not a launcher in front of it) or mpirun, whose Hydra proxies then end the
     ranks. Every process working in the run's engine folder is gone within a few seconds."""
-    cmd = [sys.executable, "-m", "hybridgran", "crosscheck", "--engine", "lammps", "--scene", "one-sided"]
-    proc = subprocess.Popen([*cmd, "--np", str(ranks), "--out", str(tmp_path)], env=ENV, stderr=subprocess.DEVNULL)
-    wanted = {"lmp": ranks, **({"mpirun": 1, "hydra_pmi_proxy": 1} if ranks > 1 else {})}
-    end, engine = time.perf_counter() + 120, {}
-    while proc.poll() is None and time.perf_counter() < end:
-        engine = engine_processes(tmp_path / "dem")
-        names = list(engine.values())
-        if all(names.count(name) >= n for name, n in wanted.items()):
-            break
-        time.sleep(0.1)
-    assert sorted(engine.values()) == sorted(name for name, n in wanted.items() for _ in range(n))
-    time.sleep(1.0)  # the engine is settling the bed
+    proc, engine = start_crosscheck(tmp_path, ranks, subprocess.DEVNULL)
     proc.kill()
     proc.wait(timeout=10)
-    end = time.perf_counter() + 5.0
-    while engine_processes(tmp_path / "dem") and time.perf_counter() < end:
-        time.sleep(0.05)
-    left = engine_processes(tmp_path / "dem")
-    for pid in left:  # not to leave them running past the test
-        os.kill(pid, signal.SIGKILL)
-    assert not left, f"still running after a SIGKILL of hybridgran: {left}"
+    assert none_left(tmp_path / "dem"), "an engine process outlived a SIGKILL of hybridgran"
 
 
 def test_a_finished_run_with_figures_prints_no_traceback(tmp_path):
