@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from lawforms import JOP_2006_GLASS_BEADS, law_with_mu_i
+from lawforms import JOP_2006_GLASS_BEADS, law_for, law_with_mu_i
 
 from hybridgran.config.scene import load_scene
 from hybridgran.constitutive.lawfile import Law, mu_of_inertial
@@ -193,3 +193,32 @@ def test_paper_shear_block_is_positive_definite_where_the_fit_is_not():
             else:
                 assert abs(a[4]) + abs(a[5]) == pytest.approx(a[3], rel=1e-12)
                 np.testing.assert_allclose(a[4:], raw[4:] * a[3] / (abs(raw[4]) + abs(raw[5])), rtol=1e-12)
+
+
+def coarse_packing_below_surface(positions, packing, bin_m):
+    """Mean packing per x-z bin of side ``bin_m``, the top occupied bin of each column left out (the
+    one-bin surface layer)."""
+    col = np.floor(positions[:, 0] / bin_m).astype(int)
+    row = np.floor(positions[:, -1] / bin_m).astype(int)
+    top = np.full(col.max() + 1, -1)
+    np.maximum.at(top, col, row)
+    inner = row < top[col]
+    keys, where = np.unique(np.column_stack([col[inner], row[inner]]), axis=0, return_inverse=True)
+    return np.bincount(where.ravel(), packing[inner]) / np.bincount(where.ravel())
+
+
+@pytest.mark.parametrize("form", ["elastoplastic", "mu_i"])
+def test_the_paper_beds_deposit_has_no_loose_phase(form):
+    """At rest, the 2-D paper bed's deposit is at packing >= 0.52 in every bin of two spacings below the
+    surface layer, and under 2 % of its particles below 0.5. Before parted particles kept their
+    tension, 14 % were below 0.5, down to 0.25 (docs/measurements.md)."""
+    from hybridgran.sph.run import run_collapse
+
+    scene = load_scene("one-sided", {"physics.dimension": 2, "output.vtu": False, "output.figures": False,
+                                     "law.form": form})  # fmt: skip
+    final = {}
+    s = run_collapse(scene, law=law_for(form), progress=False, final_state=final)
+    assert s["at_rest"]
+    assert s["loose_fraction_at_rest"] <= 0.02
+    bins = coarse_packing_below_surface(final["positions"], final["packing_fraction"], 2 * scene.sph["spacing_m"])
+    assert bins.min() >= 0.52

@@ -114,18 +114,23 @@ COLLAPSE = {  # to rest: the embedded law's frictional bed stops by ~1.1 s (docs
 }
 
 
-def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path):
-    """The skip's contract at the coarse paper bed: the same deposit within one spacing, most of it
-    asleep at the end (the one-sided column wakes from t = 0, all awake, as the solver starts it)."""
+@pytest.mark.parametrize("filter_every", [0, 30])
+def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path, filter_every):
+    """The skip's contract at the coarse paper bed: the same deposit within one spacing, much of it
+    asleep at the end (the one-sided column wakes from t = 0, all awake, as the solver starts it).
+    With the density filter (the default) this bed is at rest 100 steps sooner (630 against 730),
+    before half of it has been quiet for sleep_after_s: 44 % asleep against 54 % without."""
     from hybridgran.sph.run import run_collapse
 
+    settings = {**COLLAPSE, "sph.density_filter_every": filter_every}
     off = run_collapse(
-        load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 0.0}), out_dir=tmp_path / "off", progress=False
+        load_scene("one-sided", {**settings, "sph.sleep_speed_mps": 0.0}), out_dir=tmp_path / "off", progress=False
     )
     on = run_collapse(
-        load_scene("one-sided", {**COLLAPSE, "sph.sleep_speed_mps": 3e-3}), out_dir=tmp_path / "on", progress=False
+        load_scene("one-sided", {**settings, "sph.sleep_speed_mps": 3e-3}), out_dir=tmp_path / "on", progress=False
     )
-    assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > 0.5 * on["n_particles"]
+    asleep_share = 0.5 if filter_every == 0 else 0.4
+    assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > asleep_share * on["n_particles"]
     assert abs(on["runout_m"] - off["runout_m"]) <= 0.004 + 1e-12
     assert abs(on["final_height_m"] - off["final_height_m"]) <= 0.004 + 1e-12
     assert on["at_rest"]
