@@ -32,13 +32,25 @@ class LawArrays(NamedTuple):
 
 
 @numba.njit(**JIT)
+def secant_basis(scale, e):
+    """(1 - exp(-e/scale))/e, the secant of one saturating exponential; 1/scale (its limit) at e = 0."""
+    x = e / scale
+    return -math.expm1(-x) / e if x > 1e-12 else 1.0 / scale
+
+
+@numba.njit(**JIT)
+def density_weight(law, rho_b):
+    """t of the linear density interpolation: 0 at rho_lo, 1 at rho_hi, rho_b clamped to the range."""
+    rho = min(max(rho_b, law.rho_lo), law.rho_hi)
+    return (rho - law.rho_lo) / (law.rho_hi - law.rho_lo) if law.rho_hi > law.rho_lo else 0.5
+
+
+@numba.njit(**JIT)
 def _secant(c, scales, e, t):
     """F(e)/e for F = sum_i (1 - exp(-e/e_i)) (c_i0 (1 - t) + c_i1 t); finite (the modulus) at e = 0."""
     total = 0.0
     for i in range(c.shape[0]):
-        x = e / scales[i]
-        phi = -math.expm1(-x) / e if x > 1e-12 else 1.0 / scales[i]
-        total += phi * (c[i, 0] * (1.0 - t) + c[i, 1] * t)
+        total += secant_basis(scales[i], e) * (c[i, 0] * (1.0 - t) + c[i, 1] * t)
     return total
 
 
@@ -56,9 +68,7 @@ def law_secant(law, k, e, rho_b, branch):
 
     The density is clamped to the law's valid range: the fit says nothing outside it.
     """
-    rho = min(max(rho_b, law.rho_lo), law.rho_hi)
-    t = (rho - law.rho_lo) / (law.rho_hi - law.rho_lo) if law.rho_hi > law.rho_lo else 0.5
-    return _secant(law.coef[branch, k], law.scales[0 if k < 2 else 1], e, t)
+    return _secant(law.coef[branch, k], law.scales[0 if k < 2 else 1], e, density_weight(law, rho_b))
 
 
 @numba.njit(**JIT)

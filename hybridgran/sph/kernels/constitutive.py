@@ -152,7 +152,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from hybridgran.constitutive.kernels import law_elastic_moduli, law_mobilised_friction
+from hybridgran.constitutive.kernels import density_weight, law_elastic_moduli, law_mobilised_friction, secant_basis
 from hybridgran.jit import JIT, STRICT  # STRICT: the law's sums keep IEEE expm1 (constitutive.kernels)
 
 SQRT3 = math.sqrt(3.0)
@@ -314,22 +314,14 @@ def level_factor(s0, s1, s2, qs):
 
 
 @numba.njit(**STRICT)
-def _density_weight(law, rho):
-    """t of the law's density interpolation (as :func:`hybridgran.constitutive.kernels.law_secant`)."""
-    r = min(max(rho, law.rho_lo), law.rho_hi)
-    return (r - law.rho_lo) / (law.rho_hi - law.rho_lo) if law.rho_hi > law.rho_lo else 0.5
-
-
-@numba.njit(**STRICT)
 def _normal_secants(law, e, t, branch):
-    """(A1, A2) of ``branch`` at normal strain e: law_secant's sums, the basis evaluated once."""
+    """(A1, A2) of ``branch`` at normal strain e: law_secant's sums, each basis value shared."""
     c = law.coef[branch]
     scales = law.scales[0]
     a1 = 0.0
     a2 = 0.0
     for i in range(scales.shape[0]):
-        x = e / scales[i]
-        phi = -math.expm1(-x) / e if x > 1e-12 else 1.0 / scales[i]
+        phi = secant_basis(scales[i], e)
         a1 += phi * (c[0, i, 0] * (1.0 - t) + c[0, i, 1] * t)
         a2 += phi * (c[1, i, 0] * (1.0 - t) + c[1, i, 1] * t)
     return a1, a2
@@ -345,8 +337,7 @@ def _shear_secants(law, e, t, branch):
     a5 = 0.0
     a6 = 0.0
     for i in range(scales.shape[0]):
-        x = e / scales[i]
-        phi = -math.expm1(-x) / e if x > 1e-12 else 1.0 / scales[i]
+        phi = secant_basis(scales[i], e)
         a3 += phi * (c[2, i, 0] * (1.0 - t) + c[2, i, 1] * t)
         a4 += phi * (c[3, i, 0] * (1.0 - t) + c[3, i, 1] * t)
         a5 += phi * (c[4, i, 0] * (1.0 - t) + c[4, i, 1] * t)
@@ -358,7 +349,7 @@ def _shear_secants(law, e, t, branch):
 def branch_moduli(law, e_n, e_s, rho, unload_n, unload_s):
     """(A1, A2, A3, A4, A5, A6) of the branch per scalar strain (see "paper"); the loading surface
     where the unloading one is not a usable stiffness (0 < A1u <= A1, 0 <= A2u < A1u; 0 <= A4u <= A4)."""
-    t = _density_weight(law, rho)
+    t = density_weight(law, rho)
     a1, a2 = _normal_secants(law, e_n, t, 0)
     if unload_n:
         u1, u2 = _normal_secants(law, e_n, t, 1)
