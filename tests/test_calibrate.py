@@ -56,6 +56,9 @@ def test_outputs_follow_the_contract(quick, states, summary):
         assert (quick / name).stat().st_size > 10_000
     law = Law.load(quick / "law.json")
     assert law.mu_i["mu_2"] >= law.mu_i["mu_s"] > 0
+    # dense packings dilate in shear and loose ones less: phi_c within the packings sheared
+    phis = law.dilatancy["points"]["packing_fraction"]
+    assert law.dilatancy["k"] > 0 and min(phis) < law.dilatancy["phi_c"] < max(phis)
 
 
 def test_the_law_covers_the_density_of_the_built_in_beds(quick, summary):

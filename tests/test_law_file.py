@@ -5,6 +5,7 @@ import json
 import math
 import re
 
+import numpy as np
 import pytest
 
 from hybridgran.cli import main
@@ -76,6 +77,8 @@ CASES = [
         _set("valid_range", "normal_strain", value=[math.nan, 0.04]),
         r"valid_range\.normal_strain must be \[lo, hi\], two finite numbers, got \[nan, 0\.04\]",
     ),
+    (_set("dilatancy", "phi_c", value=0.9), r"dilatancy\.phi_c must lie in \(0, 0\.75\), got 0\.9"),
+    (_set("dilatancy", "k", value=math.nan), r"dilatancy\.k must be a finite number, got nan"),
 ]
 
 
@@ -108,3 +111,13 @@ def test_the_cli_reports_a_malformed_law_as_one_line(tmp_path, capsys):
     assert main(["collapse", "--law", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith(f"hybridgran collapse: error: {path}: valid_range.normal_strain")
+
+
+def test_the_dilatancy_fit_recovers_a_linear_law():
+    """beta = k (phi - phi_c) through exact points gives back k and phi_c, with zero residual."""
+    from hybridgran.constitutive.fit import fit_dilatancy
+
+    phi = np.array([0.56, 0.58, 0.60, 0.63])
+    fit = fit_dilatancy({"packing_fraction": phi, "dilatancy": 5.0 * (phi - 0.559), "normal_stress_Pa": [100] * 4})
+    assert fit["k"] == pytest.approx(5.0, rel=1e-9) and fit["phi_c"] == pytest.approx(0.559, rel=1e-9)
+    assert fit["rms"] < 1e-12

@@ -251,3 +251,35 @@ def test_loose_cycling_does_not_ratchet(law):
     assert intact[0, :3].mean() < 2 * a1 * amp
     carried = intact[0, :3].mean() > 0.0  # else parted: no output
     np.testing.assert_allclose(sig, carried * packing_factor(rho[0] / qs.rho_particle, qs) * intact, rtol=1e-12)
+
+
+@pytest.mark.parametrize("phi", [0.60, 0.53])
+def test_plastic_dilatancy_in_constant_volume_shear(law, phi):
+    """Pure shear at constant volume, at the cone: all shear past the elastic part is plastic, and the
+    law's dilatancy beta = k (phi - phi_c) turns it into elastic compression, so the mean stress
+    moves by K beta per unit plastic shear strain (K = (A1 + 2 A2)/3): up for a dense packing
+    (dilatant hardening), down for one looser than phi_c."""
+    dil = law.dilatancy
+    qs, table = quasi_static(law)
+    qs = qs._replace(mu_floor=steady_friction(law, 1500.0), dil_k=dil["k"], dil_phi_c=dil["phi_c"])
+    rho = np.array([phi * qs.rho_particle])
+    a1, a2, _ = moduli_at(table, qs, min(max(rho[0], qs.rho_lo), qs.rho_hi))
+    k_beta = (a1 + 2 * a2) / 3 * dil["k"] * (phi - dil["phi_c"])
+    p0 = 300.0
+    sig = np.zeros((1, 4))
+    intact = np.array([[p0, p0, p0, 0.0]])
+    e_acc = np.zeros(1)
+    steps, dgamma = 4000, 2e-5
+    first_plastic = None
+    for n in range(steps):
+        p_before = intact[0, :3].mean()
+        quasi_static_update_2d(0, 0.0, 0.5 * dgamma / 1e-3, 0.5 * dgamma / 1e-3, 0.0, 1e-3, sig, intact, ZERO,
+                               np.zeros((1, 4)), e_acc, rho, law.arrays, qs, table)  # fmt: skip
+        if first_plastic is None and intact[0, :3].mean() != p_before:
+            first_plastic, p_start = n, p_before
+    assert rho[0] == phi * qs.rho_particle  # constant volume
+    assert first_plastic is not None
+    plastic_gamma = (steps - first_plastic) * dgamma
+    expected = p_start + k_beta * plastic_gamma
+    assert intact[0, :3].mean() == pytest.approx(expected, rel=0.02)
+    assert (intact[0, :3].mean() - p_start) * (phi - dil["phi_c"]) > 0

@@ -118,8 +118,8 @@ COLLAPSE = {  # to rest: the embedded law's frictional bed stops by ~1.1 s (docs
 def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path, filter_every):
     """The skip's contract at the coarse paper bed: the same deposit within one spacing, much of it
     asleep at the end (the one-sided column wakes from t = 0, all awake, as the solver starts it).
-    With the density filter (the default) this bed is at rest 100 steps sooner (630 against 730),
-    before half of it has been quiet for sleep_after_s: 44 % asleep against 54 % without."""
+    How much sleeps depends on when the bed comes to rest, which the filter and the law move (with the
+    embedded law of 2026-12-20: 49 % without the filter, 70 % with it)."""
     from hybridgran.sph.run import run_collapse
 
     settings = {**COLLAPSE, "sph.density_filter_every": filter_every}
@@ -129,8 +129,7 @@ def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path, filter_eve
     on = run_collapse(
         load_scene("one-sided", {**settings, "sph.sleep_speed_mps": 3e-3}), out_dir=tmp_path / "on", progress=False
     )
-    asleep_share = 0.5 if filter_every == 0 else 0.4
-    assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > asleep_share * on["n_particles"]
+    assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > 0.4 * on["n_particles"]
     assert abs(on["runout_m"] - off["runout_m"]) <= 0.004 + 1e-12
     assert abs(on["final_height_m"] - off["final_height_m"]) <= 0.004 + 1e-12
     assert on["at_rest"]

@@ -316,3 +316,23 @@ def fit_mu_i(points):
     out["phi_rms"] = float(np.sqrt(np.mean((intercept + slope * inertial - phi) ** 2)))
     out["points"] = {k: np.asarray(v).tolist() for k, v in points.items()}
     return out
+
+
+def fit_dilatancy(points):
+    """The dilatancy of simple shear against packing, beta = -d(eps_zz)/d(gamma_zx) = k (phi - phi_c)
+    (Roux & Radjai 1998; Pailha & Pouliquen 2009, J. Fluid Mech. 633, 115: tan psi = K (phi - phi_eq)),
+    by linear least squares; the law file's "dilatancy" section.
+
+    points: {packing_fraction, dilatancy, normal_stress_Pa: (n,)}, n >= 3, with a spread of packing."""
+    phi = np.asarray(points["packing_fraction"], float)
+    beta = np.asarray(points["dilatancy"], float)
+    if len(phi) < 3 or not np.all(np.isfinite(phi) & np.isfinite(beta)) or np.ptp(phi) <= 0:
+        raise ValueError(f"the dilatancy fit needs >= 3 finite points at different packings, got {phi.tolist()}")
+    k, intercept = np.polyfit(phi, beta, 1)
+    return {
+        "form": "beta = -d eps_zz / d gamma_zx = k (phi - phi_c)",
+        "k": float(k),
+        "phi_c": float(-intercept / k),
+        "rms": float(np.sqrt(np.mean((k * phi + intercept - beta) ** 2))),
+        "points": {key: np.asarray(v).tolist() for key, v in points.items()},
+    }

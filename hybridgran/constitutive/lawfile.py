@@ -31,7 +31,7 @@ from hybridgran.errors import InputError
 from hybridgran.io.files import read_json, write_json
 
 FORMAT = "hybridgran-law"
-VERSION = 2  # 2 adds the optional "mu_i" and "stress_level" sections; version 1 files are read as before
+VERSION = 2  # 2 adds the optional "mu_i", "stress_level" and "dilatancy" sections; version 1 is read as before
 READABLE_VERSIONS = (1, 2)
 N_STRAIN_SCALES = 5  # saturating basis functions per coefficient
 N_DENSITY_POWERS = 2  # weights at the loosest and densest data
@@ -133,6 +133,11 @@ class Law:
         """The fitted mu(I) section ({mu_s, mu_2, I0, phi_max, b_phi, ...}) or None (see :func:`mu_of_inertial`)."""
         return self.data.get("mu_i")
 
+    @property
+    def dilatancy(self):
+        """The "dilatancy" section (beta = k (phi - phi_c)), or None."""
+        return self.data.get("dilatancy")
+
     def stress_level_factor(self, p0_Pa):
         """Factor on A1..A3 at the settled stress level P0 (Pa): (P0 / reference_Pa)^exponent, 1 without the
         optional "stress_level" section (the paper's law: A's of scalar strain and bulk density only)."""
@@ -201,6 +206,7 @@ def validate_law(data, source="law file"):
         if not 0 < lo < hi:
             raise InputError(f"{source}: {field} must be [lo, hi]{unit} with 0 < lo < hi, got {_short([lo, hi])}")
     _validate_mu_i(data.get("mu_i"), source)
+    _validate_dilatancy(data.get("dilatancy"), source)
     _validate_stress_level(data.get("stress_level"), source)
     return data
 
@@ -227,6 +233,20 @@ def _validate_mu_i(section, source):
     b_phi = section.get("b_phi")
     if isinstance(b_phi, bool) or not isinstance(b_phi, (int, float)) or not np.isfinite(b_phi):
         raise InputError(f"{source}: mu_i.b_phi must be a finite number, got {_short(b_phi)}")
+
+
+def _validate_dilatancy(section, source):
+    """The optional "dilatancy" section: beta = k (phi - phi_c), k finite, phi_c in (0, 0.75)."""
+    if section is None:
+        return
+    if not isinstance(section, dict):
+        raise InputError(f"{source}: 'dilatancy' must be an object, got {_short(section)}")
+    k = section.get("k")
+    if isinstance(k, bool) or not isinstance(k, (int, float)) or not np.isfinite(k):
+        raise InputError(f"{source}: dilatancy.k must be a finite number, got {_short(k)}")
+    phi_c = _positive(source, "dilatancy.phi_c", section.get("phi_c"))
+    if not phi_c < 0.75:
+        raise InputError(f"{source}: dilatancy.phi_c must lie in (0, 0.75), got {phi_c:.4g}")
 
 
 def _validate_stress_level(section, source):

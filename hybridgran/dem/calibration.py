@@ -73,6 +73,7 @@ def calibrate(
         "stress_level_test": heldout["stress_level_test"],
         "noise_floor": _noise_floor(states),
         "mu_i": {k: law_data["mu_i"][k] for k in MU_I_SUMMARY} if "mu_i" in law_data else None,
+        "dilatancy": {k: v for k, v in law_data.get("dilatancy", {}).items() if k != "points"} or None,
         "law_density_range_kgm3": law_data["valid_range"]["bulk_density_kgm3"],
         "law": str(out_dir / "law.json"),
         "materials": materials.as_dict(),
@@ -150,17 +151,21 @@ def _fit_and_test(states, mu_points, cfg, materials, seed):
     residuals of each on the held-out states, per branch and path. The law kept is the one with the
     smaller held-out residual of the normal stresses in loading (the extension is kept only if the
     held-out data ask for it)."""
-    from hybridgran.constitutive.fit import fit_mu_i
+    from hybridgran.constitutive.fit import fit_dilatancy, fit_mu_i
     from hybridgran.constitutive.lawfile import Law
 
     train = ~np.asarray(states["heldout"]) & (np.linalg.norm(_arrays(states)[0], axis=1) > 0)  # state 0: the reference
     strain, stress, sigma0, rho, branch = _arrays(states, train)
     mu_i = fit_mu_i(mu_points) if len(mu_points["mu"]) >= 3 else None
+    dilatancy = _dilatancy_points(states)
+    dilatancy = fit_dilatancy(dilatancy) if len(set(dilatancy["packing_fraction"].tolist())) >= 3 else None
     trials = {}
     for level in (False, True) if len(set(np.asarray(states["normal_stress_Pa"]).tolist())) > 1 else (False,):
         data = _fit_law(strain, stress, sigma0, rho, branch, level, cfg, materials, seed)
         if mu_i is not None:
             data["mu_i"] = mu_i
+        if dilatancy is not None:
+            data["dilatancy"] = dilatancy
         law = Law(data)
         trials[level] = (law, data, _residuals(law, states))
     key = "heldout.all.loading.normal"
@@ -250,6 +255,23 @@ def _noise_floor(states):
         deviation = szz[sel] - np.asarray(states["normal_stress_Pa"])[sel]
         out[f"{path}.normal"] = float(np.sqrt(np.mean(deviation**2)) / np.sqrt(np.mean(target**2)))
     return out
+
+
+def _dilatancy_points(states):
+    """Per simple-shear run: beta = -d(eps_zz)/d|gamma_zx| (dilation positive), the least-squares slope
+    over its loading states, at the run's mean packing over them."""
+    rows = {k: [] for k in ("case", "normal_stress_Pa", "packing_fraction", "dilatancy")}
+    path, stage, case = (np.asarray(states[k]) for k in ("path", "stage", "case"))
+    for name in sorted(set(case[path == "shear"].tolist())):
+        sel = (case == name) & (stage == "loading")
+        if np.count_nonzero(sel) < 3:
+            continue
+        slope = np.polyfit(np.abs(np.asarray(states["gzx"])[sel]), -np.asarray(states["ezz"])[sel], 1)[0]
+        rows["case"].append(name)
+        rows["normal_stress_Pa"].append(float(np.asarray(states["normal_stress_Pa"])[sel][0]))
+        rows["packing_fraction"].append(float(np.mean(np.asarray(states["packing_fraction"])[sel])))
+        rows["dilatancy"].append(float(slope))
+    return {k: np.asarray(v) for k, v in rows.items()}
 
 
 def _mu_i_points(runs, materials):

@@ -191,6 +191,8 @@ def form_scalars(form, law, rho0, diameter):
     level = law.data.get("stress_level")
     if level is not None:
         out.update(level_ref=float(level["reference_Pa"]), level_exp=float(level["exponent"]))
+    if form == "elastoplastic" and law.dilatancy is not None:
+        out.update(dil_k=float(law.dilatancy["k"]), dil_phi_c=float(law.dilatancy["phi_c"]))
     if form == "mu_i":
         mu_i = law.mu_i
         if mu_i is None:

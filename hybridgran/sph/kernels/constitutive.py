@@ -89,8 +89,14 @@ Choices the paper leaves open, and why:
   Drucker-Prager cone of the law's steady friction (as Bui et al. 2008, with a constant friction
   angle) wherever F4 has not hardened past it, and the law's F4 beyond; the floor gives up the
   law's hardening branch in monotonic shear (the elastic line A4 P gamma reaches mu_ss first).
-  Radial return of the deviator (no plastic volume change: the shear cell's dilatancy is not
-  modelled), elastic inside the cone.
+  Radial return of the deviator, elastic inside the cone, with the plastic dilatancy the shear cell
+  measures where the law has a "dilatancy" section: the return's plastic shear strain d_gamma_p (the
+  stress excess over A4 P, at most the step's equivalent shear strain) changes the volume by
+  beta d_gamma_p, beta = k (phi - phi_c) (Pailha & Pouliquen 2009, J. Fluid Mech. 633, 115; k, phi_c
+  fitted to the simple-shear runs' -d eps_zz / d gamma_zx: dense packings dilate, those looser than
+  phi_c contract), so the elastic compression and the mean stress rise by K beta d_gamma_p
+  (K = (A1 + 2 A2)/3) and the cone is taken at that mean stress (Bui et al. 2008 use a constant
+  dilatancy angle). Sheared material thus tends to phi_c, the critical state, as in the cell.
   e_acc = sum sqrt(2 d_e':d_e') is the accumulated equivalent shear strain;
 * cohesionless tension cut-off: where the trial p <= 0 the particle has parted: its output stress
   is zero and its intact stress isotropic, p_int = its mean when it parted plus the bulk modulus
@@ -180,6 +186,8 @@ class QuasiStatic(NamedTuple):
     i0: float = 1.0
     level_ref: float = 1.0  # paper: A1..A3 times (P0 / level_ref)^level_exp (Law.stress_level_factor)
     level_exp: float = 0.0
+    dil_k: float = 0.0  # elastoplastic: plastic dilatancy beta = dil_k (phi - dil_phi_c) (law's "dilatancy")
+    dil_phi_c: float = 0.0
 
 
 class Kinetic(NamedTuple):
@@ -270,6 +278,21 @@ def cone_limit(p, e_acc, rho, shear_rate, law, qs):
     if qs.form == MU_I:
         return friction_mu_i(shear_rate, p, qs) * p
     return mobilised_friction(law, e_acc, rho, qs) * SQRT3 * p
+
+
+@numba.njit(**JIT)
+def dilated_mean_stress(p, q, q_max, shear_increment, a1, a2, a4, p_norm, rho, qs):
+    """Mean stress after the plastic dilatancy of a return from q to q_max: p + K beta d_gamma_p, with
+    beta = dil_k (phi - dil_phi_c), K = (A1 + 2 A2)/3, and the plastic shear strain d_gamma_p the
+    stress excess over the shear stiffness A4 P, at most the step's equivalent shear strain (the flow
+    cannot shear more than the material did). The plastic strain expands the volume by beta d_gamma_p,
+    so at a given total strain the elastic compression, and p, grow by K beta d_gamma_p: a dilatant
+    material pushes its surroundings apart (and a loose one, beta < 0, loses pressure and contracts)."""
+    if qs.dil_k == 0.0:
+        return p
+    d_gamma_p = min((q - q_max) / max(a4 * p_norm, 1e-300), shear_increment)
+    beta = qs.dil_k * (rho / qs.rho_particle - qs.dil_phi_c)
+    return p + (a1 + 2.0 * a2) / 3.0 * beta * d_gamma_p
 
 
 @numba.njit(**JIT)
@@ -421,13 +444,18 @@ def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, sig_int, sig0, strain
         ay = ny - p
         az = nz - p
         q = math.sqrt(0.5 * (ax * ax + ay * ay + az * az) + nt * nt)
-        q_max = cone_limit(p, e_new, rho_c, math.sqrt(2.0 * de) / dt if dt > 0.0 else 0.0, law, qs)
+        shear_rate = math.sqrt(2.0 * de) / dt if dt > 0.0 else 0.0
+        q_max = cone_limit(p, e_new, rho_c, shear_rate, law, qs)
         if q > q_max:
-            r = q_max / q
-            nx = p + r * ax
-            ny = p + r * ay
-            nz = p + r * az
+            p_d = dilated_mean_stress(p, q, q_max, math.sqrt(2.0 * de), a1, a2, a4, p_norm, rho[i], qs)
+            if p_d != p:
+                q_max = cone_limit(max(p_d, 0.0), e_new, rho_c, shear_rate, law, qs)
+            r = min(q_max / q, 1.0)
+            nx = p_d + r * ax
+            ny = p_d + r * ay
+            nz = p_d + r * az
             nt = r * nt
+            p = p_d
     f = packing_factor(rho_new / qs.rho_particle, qs) if p > 0.0 else 0.0
     sig_int[i, 0] = nx
     sig_int[i, 1] = ny
@@ -559,15 +587,20 @@ def quasi_static_update_3d(i, L, dt, sig, sig_int, sig0, strain, e_acc, rho, law
         b1 = n1 - p
         b2 = n2 - p
         q = math.sqrt(0.5 * (b0 * b0 + b1 * b1 + b2 * b2) + t01 * t01 + t12 * t12 + t20 * t20)
-        q_max = cone_limit(p, e_new, rho_c, math.sqrt(2.0 * de) / dt if dt > 0.0 else 0.0, law, qs)
+        shear_rate = math.sqrt(2.0 * de) / dt if dt > 0.0 else 0.0
+        q_max = cone_limit(p, e_new, rho_c, shear_rate, law, qs)
         if q > q_max:
-            r = q_max / q
-            n0 = p + r * b0
-            n1 = p + r * b1
-            n2 = p + r * b2
+            p_d = dilated_mean_stress(p, q, q_max, math.sqrt(2.0 * de), a1, a2, a4, p_norm, rho[i], qs)
+            if p_d != p:
+                q_max = cone_limit(max(p_d, 0.0), e_new, rho_c, shear_rate, law, qs)
+            r = min(q_max / q, 1.0)
+            n0 = p_d + r * b0
+            n1 = p_d + r * b1
+            n2 = p_d + r * b2
             t01 *= r
             t12 *= r
             t20 *= r
+            p = p_d
     f = packing_factor(rho_new / qs.rho_particle, qs) if p > 0.0 else 0.0
     _store_6(sig_int, sig, i, f, n0, n1, n2, t01, t12, t20)
     strain[i, 0] += de0
