@@ -115,34 +115,45 @@ def memory_probe(scene, settings, n_particles, steps=3):
             "n_steps": steps,
         }
 
+    def traced():
+        tracemalloc.start()
+        out = one(n_particles)
+        _, traced_peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        return out, traced_peak
+
     one(200 if base.physics["dimension"] == 2 else MIN_3D_PARTICLES)
-    rss0 = _rss_now_bytes()
-    # the peak of the big run alone: a warm-up that compiled kernels peaks higher than a 1e5 run
-    peak_reset = _reset_peak_rss()
-    tracemalloc.start()
-    out = one(n_particles)
-    _, traced_peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    peak = max(0, _peak_rss_bytes() - rss0)
+    (out, traced_peak), peak, peak_of = peak_rss_growth(traced)
     nf = out["n_particles"]
     out.update(
         target_n_particles=n_particles,
         rss_peak_growth_bytes=peak,
         rss_bytes_per_particle=peak / nf,
-        rss_peak_of="the big run (VmHWM reset before it)" if peak_reset else "the whole process (ru_maxrss)",
+        rss_peak_of=peak_of,
         tracemalloc_peak_bytes=traced_peak,
         tracemalloc_bytes_per_particle=traced_peak / nf,
         solver_array_bytes_per_particle=out["solver_array_bytes"] / nf,
-        baseline_rss_bytes=rss0,
     )
     return out
 
 
-def _probe_in_child(function, kwargs, timeout_s, cwd):
-    """Run ``function`` of this module with ``kwargs`` in a child (:mod:`hybridgran.bench.probe`);
-    returns (its result, "") or (None, why)."""
+def peak_rss_growth(measure):
+    """(``measure()``, its peak RSS over the process's footprint before it, bytes; what that peak is of).
+    The peak is that of ``measure`` alone where Linux lets it be reset: a warm-up that compiled kernels
+    peaks higher than a 1e5-particle run."""
+    rss0 = _rss_now_bytes()
+    reset = _reset_peak_rss()
+    out = measure()
+    peak = max(0, _peak_rss_bytes() - rss0)
+    return out, peak, "the measured run (VmHWM reset before it)" if reset else "the whole process (ru_maxrss)"
+
+
+def probe_in_child(function, kwargs, timeout_s, cwd):
+    """Run the probe ``function`` (:data:`hybridgran.bench.probe.PROBES`) with ``kwargs`` in a child
+    whose working directory is ``cwd``; returns (its result, "") or (None, why)."""
     from hybridgran.bench.probe import RESULT_PREFIX
 
+    Path(cwd).mkdir(parents=True, exist_ok=True)
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "hybridgran.bench.probe", function, json.dumps(kwargs)],
@@ -166,7 +177,7 @@ def sph_memory(scene, settings, counts, work_dir, timeout_s=900):
     failure) with the target 2 kB/particle."""
     rows = []
     for n in counts:
-        result, why = _probe_in_child(
+        result, why = probe_in_child(
             "memory_probe", {"scene": scene, "settings": settings, "n_particles": int(n)}, timeout_s, work_dir
         )
         row = {
@@ -258,7 +269,7 @@ def postprocess_memory(work_dir, frame_counts, n_atoms, timeout_s=900):
         folder = Path(work_dir) / f"dumps_{n_frames}"
         atoms, contacts, box = write_dump_series(folder, n_frames, n_atoms)
         size = atoms.stat().st_size + contacts.stat().st_size
-        result, why = _probe_in_child(
+        result, why = probe_in_child(
             "postprocess_probe",
             {"atoms": str(atoms), "contacts": str(contacts), "box": box.tolist(), "out_dir": str(folder / "post")},
             timeout_s,

@@ -1,6 +1,7 @@
 """The bench's sections by name (:data:`SECTIONS`): the convergence studies
-(:mod:`hybridgran.bench.convergence`), throughput (with the PySPH peer), memory, the DEM overhead,
-the stability sweep and the skips."""
+(:mod:`hybridgran.bench.convergence`), throughput (with the PySPH peer), memory, cost and memory
+against size (scaling), the channel's depth resolved (depth), the DEM overhead, the stability sweep
+and the skips."""
 
 from dataclasses import asdict, replace
 
@@ -53,6 +54,26 @@ def memory(ctx):
         ctx.work / "postprocess_memory", s.postprocess_frames, s.postprocess_atoms, timeout_s=s.case_timeout_s
     )
     return out
+
+
+def scaling(ctx):
+    from hybridgran.bench.scaling import sph_scaling
+
+    counts = ctx.suite.scaling_counts
+    if not counts:
+        return skipped("not in this suite")
+    ctx.say(f"SPH cost and memory against size at {', '.join(f'{n:g}' for n in counts)} particles, 2-D and quasi-3-D")
+    return sph_scaling(ctx.suite.scene, QUIET, counts, ctx.work, timeout_s=ctx.suite.case_timeout_s)
+
+
+def depth(ctx):
+    from hybridgran.bench.depth import depth_resolution
+
+    layers = ctx.suite.depth_layers
+    if not layers:
+        return skipped("not in this suite")
+    ctx.say(f"the channel's depth resolved: {', '.join(map(str, layers))} layers, run to rest")
+    return depth_resolution(ctx.suite.scene, QUIET, layers, ctx.work / "depth", timeout_s=ctx.suite.case_timeout_s)
 
 
 def dem_overhead(ctx):
@@ -113,10 +134,12 @@ SECTIONS = {
     "shear_convergence": shear_convergence,
     "throughput": throughput,
     "memory": memory,
+    "scaling": scaling,
+    "depth": depth,
     "dem_overhead": dem_overhead,
     "stability": stability,
     "skips": skips,
 }
 
 
-SPH_SECTIONS = ("sph_convergence", "throughput", "memory", "stability", "skips")
+SPH_SECTIONS = ("sph_convergence", "throughput", "memory", "scaling", "depth", "stability", "skips")

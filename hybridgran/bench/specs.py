@@ -25,6 +25,8 @@ MINI_BED = {
     "sph.output_interval_s": 0.02,
 }
 QUIET = {"output.vtu": False, "output.figures": False, "sph.checkpoint_every": 0}
+# a few hundred particles at a scene's own spacing and depth layers: a warm-up that loads the kernels
+WARM_UP_BED = {"column.width_m": 0.02, "column.height_m": 0.015, "domain.length_m": 0.08}
 TINY_DEM = {
     "column.width_m": 0.012,
     "column.height_m": 0.012,
@@ -52,6 +54,8 @@ class Suite:
     throughput_steps: int = 100
     throughput_spacings: tuple = (1.23e-3,)
     memory_counts: tuple = ()
+    scaling_counts: tuple = ()  # particles of each size of the scaling section, 2-D and quasi-3-D
+    depth_layers: tuple = ()  # the depth section's layer counts across the channel (run to rest)
     postprocess_frames: tuple = (5, 40)
     postprocess_atoms: int = 300
     stability: StabilityGrid = None
@@ -79,6 +83,7 @@ SUITES = {
         throughput_steps=20,
         throughput_spacings=(4e-3,),
         memory_counts=(2000,),
+        scaling_counts=(10_000, 20_000),
         postprocess_frames=(3, 12),
         postprocess_atoms=100,
         stability=StabilityGrid(
@@ -103,6 +108,7 @@ SUITES = {
         throughput_steps=100,
         throughput_spacings=(1.23e-3,),
         memory_counts=(20000,),
+        scaling_counts=(10_000, 100_000),
         postprocess_frames=(5, 50),
         postprocess_atoms=300,
         stability=StabilityGrid(
@@ -123,7 +129,8 @@ SUITES = {
     "full": Suite(
         "full",
         "paper bed at 5 resolutions x 2 safety factors, DEM grain size and time step, shear-cell "
-        "particle count and Vs, SPH memory at 1e5 and 1e6 particles, PySPH peer, full stability sweep",
+        "particle count and Vs, SPH memory at 1e5 and 1e6 particles, cost against size to 1e6, the "
+        "paper bed with 3 / 5 / 7 layers across the channel, PySPH peer, full stability sweep",
         sph_settings={**QUIET, **PLANE, "sph.t_end_s": 1.0},
         spacings=(2.46e-3, 1.74e-3, 1.23e-3, 0.87e-3, 0.615e-3),
         default_spacing=1.23e-3,
@@ -131,6 +138,8 @@ SUITES = {
         throughput_steps=500,
         throughput_spacings=(1.23e-3, 0.615e-3),
         memory_counts=(100_000, 1_000_000),
+        scaling_counts=(10_000, 100_000, 1_000_000),
+        depth_layers=(3, 5, 7),
         postprocess_frames=(20, 400),
         postprocess_atoms=2000,
         stability=StabilityGrid(

@@ -1,18 +1,20 @@
-"""``hybridgran bench``: run time against error, throughput near the limit, memory, numerical
-stability and the cost and effect of each skip, for the SPH solver, the DEM cross-check and the
-shear-cell calibration. Writes ``DIR/bench.json`` (rows + sections + machine metadata), CSV tables,
-plots and ``DIR/README_table.md``.
+"""``hybridgran bench``: run time against error, throughput near the limit, memory, cost and memory
+against size, the channel's depth resolved, numerical stability and the cost and effect of each
+skip, for the SPH solver, the DEM cross-check and the shear-cell calibration. Writes
+``DIR/bench.json`` (rows + sections + machine metadata), CSV tables, plots and ``DIR/README_table.md``.
 
 Suites (what each runs is :data:`SUITES`; the sizes are chosen for a quiet 2-core machine):
 
 * ``smoke``: the smallest version of every section (a minute or two; for development);
 * ``quick``: a miniature of the paper bed (20 x 15 mm) at 4 resolutions x 2 safety factors, the SPH
-  throughput on the paper scene, a small stability sweep, the skips, the post-processor's memory, a
-  tiny DEM grain-size study and the DEM overhead: about 3 minutes (the test suite runs it once);
+  throughput on the paper scene, cost and memory of a collapsing bed at 1e4 and 1e5 particles (2-D
+  and quasi-3-D), a small stability sweep, the skips, the post-processor's memory, a tiny DEM
+  grain-size study and the DEM overhead: about 3 minutes (the test suite runs it once);
 * ``full``: the paper bed at 5 resolutions x 2 safety factors, the DEM grain size and time step, the
-  shear cell's particle count and Vs, SPH memory at 1e5 and 1e6 particles, the PySPH peer and the
-  whole stability sweep (long runs, disordered starts; ~100 cases on the 20 x 15 mm miniature bed): one
-  to two hours on 2 cores, run from ``workflows/bench.py``.
+  shear cell's particle count and Vs, SPH memory at 1e5 and 1e6 particles, cost and memory against
+  size up to 1e6, the paper bed to rest with 3, 5 and 7 particle layers across the channel, the
+  PySPH peer and the whole stability sweep (long runs, disordered starts; ~100 cases on the 20 x 15 mm
+  miniature bed): one to two hours on 2 cores, run from ``workflows/bench.py``.
 
 Errors are against the finest run of the same study (self-convergence, with the observed order) and,
 given ``--dem-reference DIR`` (a ``hybridgran crosscheck`` output of the same scene), against the DEM.

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 from hybridgran.bench.context import ROW_FIELDS
+from hybridgran.bench.runs import ERROR_KEYS
 from hybridgran.io.files import atomic_path, write_csv
 
 RUN_EXTRAS = (
@@ -122,6 +123,47 @@ def write_tables(out_dir, data, stability_rows):
             "tracemalloc_peak_bytes",
             "rss_peak_growth_bytes",
             "wall_time_s",
+            "reason",
+        ),
+    )
+    put(
+        "scaling.csv",
+        (data.get("scaling") or {}).get("rows", []),
+        (
+            "dimension",
+            "target_n_particles",
+            "n_particles",
+            "n_wall_particles",
+            "threads",
+            "n_steps",
+            "ns_per_particle_step",
+            "mean_ns_per_particle_step",
+            "table_builds_in_window",
+            "all_awake",
+            "bytes_per_particle",
+            "table_bytes_per_particle",
+            "particle_array_bytes_per_particle",
+            "table_capacity",
+            "reason",
+        ),
+    )
+    put(
+        "depth.csv",
+        (data.get("depth") or {}).get("rows", []),
+        (
+            "depth_layers",
+            "status",
+            "n_particles",
+            "n_steps",
+            "wall_time_s",
+            "peak_rss_bytes",
+            "at_rest",
+            "runout_m",
+            "final_height_m",
+            "angle_of_repose_deg",
+            *ERROR_KEYS,
+            "wall_time_over_reference",
+            "peak_rss_over_reference",
             "reason",
         ),
     )
@@ -288,6 +330,7 @@ def readme_table(data):
             f"| post-processor peak memory, {frames[-1]} frames / {frames[0]} frames | "
             f"{_fmt(pp.get('peak_ratio_many_over_few'), '.2f')} | ~1 (independent of frames) |"
         )
+    lines += _scaling_rows(data.get("scaling") or {}) + _depth_rows(data.get("depth") or {})
     oh = data.get("dem_overhead") or {}
     if oh.get("overhead_rel") is not None:
         extra = "".join(
@@ -363,6 +406,45 @@ def _memory_row(r, form):
         + (f" ({r['reason']})" if r.get("reason") else "")
         + " | <= 2 kB |"
     )
+
+
+def _scaling_rows(section):
+    """Per dimension: ns per particle-step and peak bytes per particle at each size, with the targets."""
+    lines = []
+    for t in section.get("targets") or []:
+        rows = [r for r in section["rows"] if r["dimension"] == t["dimension"]]
+        form = "2-D" if t["dimension"] == 2 else "quasi-3-D"
+        sizes = " / ".join(f"{r['target_n_particles']:.0e}" for r in rows)
+        cost = " / ".join(_fmt(r["ns_per_particle_step"], ".0f") for r in rows)
+        mem = " / ".join(_fmt(r["bytes_per_particle"], ".0f") for r in rows)
+        lines += [
+            f"| SPH cost against size ({form}, collapsing bed, {rows[0].get('threads') or '?'} thread(s)): ns per "
+            f"particle-step at {sizes} particles; largest over smallest | {cost}; "
+            f"{_fmt(t['cost_ratio_largest_over_smallest'], '.2f', ' x')} | <= {t['cost_ratio_target']:g} x |",
+            f"| SPH peak memory per particle against size ({form}) at {sizes} particles | {mem} B "
+            f"| <= {t['bytes_per_particle_target']:,} B |",
+        ]
+    return lines
+
+
+def _depth_rows(section):
+    """Each layer count against the reference count: cost, memory and the deposit's change."""
+    lines = []
+    ref = section.get("reference_layers")
+    for r in section.get("rows") or []:
+        if r["status"] != "ok":
+            lines.append(f"| paper bed to rest, {r['depth_layers']} layers | n/a: {r['status']}: {r['reason']} | |")
+        if r["depth_layers"] == ref or r["status"] != "ok":
+            continue
+        lines.append(
+            f"| paper bed to rest, {r['depth_layers']} layers across the channel against {ref} "
+            f"({_fmt(r['n_particles'], '.0f')} particles): wall time, peak memory; change in runout, "
+            f"height, angle, profile L2 | {_fmt(r.get('wall_time_over_reference'), '.2f', ' x')}, "
+            f"{_fmt(r.get('peak_rss_over_reference'), '.2f', ' x')}; {_fmt(r.get('err_runout_rel'), '.1%')}, "
+            f"{_fmt(r.get('err_height_rel'), '.1%')}, {_fmt(r.get('err_angle_deg'), '.1f', '°')}, "
+            f"{_fmt(r.get('err_profile_l2'), '.3f')} | |"
+        )
+    return lines
 
 
 def write_readme_table(path, data):

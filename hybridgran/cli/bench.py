@@ -1,4 +1,5 @@
-"""``hybridgran bench``: run time against error, throughput, memory, stability and skips."""
+"""``hybridgran bench``: run time against error, throughput, memory, cost against size, the channel's
+depth, stability and skips."""
 
 import argparse
 from pathlib import Path
@@ -12,7 +13,7 @@ def add_cli(subparsers):
     """Register ``bench`` on an argparse ``subparsers``."""
     parser = subparsers.add_parser(
         "bench",
-        help="benchmarks: run time vs error, throughput, memory, stability, skips",
+        help="benchmarks: run time vs error, throughput, memory, scaling, depth, stability, skips",
         description=plain(suite.__doc__),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
