@@ -65,9 +65,12 @@ TINY_3D = {**QUIET, **WARM_UP_BED, "sph.t_end_s": 0.05, "physics.settle_time_s":
 
 
 def test_depth_section_on_a_tiny_bed(tmp_path):
-    out = depth_resolution("one-sided", TINY_3D, (3, 4), tmp_path, timeout_s=300)
+    out = depth_resolution("one-sided", TINY_3D, (3, 4), tmp_path, timeout_s=300, spread_repeats=1)
     ref, four = out["rows"]
     assert out["reference_layers"] == 3 and out["warm_up_wall_time_s"] > 0
+    # the spread: the 3-layer run against itself from a start perturbed by 1e-3 spacings
+    assert all(0 <= out["reference_spread"][k] < 0.5 for k in ("err_runout_rel", "err_height_rel"))
+    assert four["within_reference_spread"] == all(four[k] <= out["reference_spread"][k] for k in ERROR_KEYS)
     assert ref["status"] == four["status"] == "ok", (ref["reason"], four["reason"])
     # the same in-plane lattice: the particles scale with the layers
     assert four["n_particles"] * 3 == ref["n_particles"] * 4

@@ -56,8 +56,14 @@ def _peak_rss_bytes():
 
 
 def array_bytes(*objects):
-    """Bytes of the numpy arrays held as attributes of ``objects`` (a Particles, a NeighbourList)."""
-    return sum(v.nbytes for obj in objects for v in vars(obj).values() if isinstance(v, np.ndarray))
+    """Bytes of the numpy arrays held as attributes of ``objects`` (a Particles, a NeighbourList), each
+    buffer counted once (a view, such as a table's anchor positions, adds nothing)."""
+    buffers = {}
+    for v in (v for obj in objects for v in vars(obj).values() if isinstance(v, np.ndarray)):
+        while isinstance(v.base, np.ndarray):
+            v = v.base
+        buffers[id(v)] = v.nbytes
+    return sum(buffers.values())
 
 
 MIN_3D_PARTICLES = 20_000  # fewer on the paper bed leave the kernel support wider than its 5 mm depth

@@ -442,7 +442,17 @@ def _depth_rows(section):
             f"height, angle, profile L2 | {_fmt(r.get('wall_time_over_reference'), '.2f', ' x')}, "
             f"{_fmt(r.get('peak_rss_over_reference'), '.2f', ' x')}; {_fmt(r.get('err_runout_rel'), '.1%')}, "
             f"{_fmt(r.get('err_height_rel'), '.1%')}, {_fmt(r.get('err_angle_deg'), '.1f', '°')}, "
-            f"{_fmt(r.get('err_profile_l2'), '.3f')} | |"
+            f"{_fmt(r.get('err_profile_l2'), '.3f')}"
+            + (" (within the round-off spread)" if r.get("within_reference_spread") else "")
+            + " | |"
+        )
+    spread = section.get("reference_spread")
+    if spread and all(spread.get(k) is not None for k in ERROR_KEYS):
+        lines.append(
+            f"| paper bed to rest, {ref} layers, repeated {section['reference_spread_repeats']}x from perturbed "
+            f"starts: largest change in runout, height, angle, profile L2 | {_fmt(spread['err_runout_rel'], '.1%')}, "
+            f"{_fmt(spread['err_height_rel'], '.1%')}, {_fmt(spread['err_angle_deg'], '.1f', '°')}, "
+            f"{_fmt(spread['err_profile_l2'], '.3f')} | |"
         )
     return lines
 
