@@ -226,6 +226,28 @@ def test_pair_counts_of_ours_and_of_the_peer_are_the_same_definition():
     assert pairs_within(pos, n_moving, 2 * h) == brute
 
 
+def test_readme_row_of_the_pair_loops_per_entry():
+    from hybridgran.bench.tables import readme_table
+
+    loops = {"kernels.equations3d.velocity_gradient_3d": 3.0, "kernels.equations3d.accelerations_3d": 5.0}
+    bd = {
+        "threads": 2,
+        "pair_loop_ns_per_entry": loops,
+        "bound_ns_per_entry": 1.0,
+        "pair_loops_cap_sph_vs_bound": 0.125,
+    }
+    bd.update(pair_loops_vs_bound_per_entry=8.0, pair_loops_vs_bound_per_entry_target=3.5)
+    size = {"rows": [{"n_particles": 9360, "order": "random"}], "step_breakdown": bd}
+    machine = {"cpu_count": 2, "cpu_model": "x", "load_average": None}
+    data = {
+        "suite": "quick",
+        "metadata": {"machine": machine, "date": "d"},
+        "rows": [],
+        "throughput": {"sizes": [size]},
+    }
+    assert "| 8.00 x (3.00 + 5.00 against 1.00; 0.12) | <= 3.5 x |" in readme_table(data)
+
+
 def test_suites_are_what_the_issue_asks():
     for name in ("quick", "full"):
         s = SUITES[name]
@@ -327,6 +349,11 @@ def test_quick_sections_content(quick):
         len([k for k in bd["per_step_s"] if k.split(".")[-1].startswith(("velocity_gradient_", "accelerations_"))]) == 2
     )
     assert bd["pair_loops_cap_sph_vs_bound"] == pytest.approx(bd["bound_sum_s"] / bd["pair_loops_s"])
+    # per table entry: the same two times over the same entries, so the ratio is the cap's inverse
+    assert bd["pair_loops_vs_bound_per_entry"] == pytest.approx(1 / bd["pair_loops_cap_sph_vs_bound"])
+    loops_ns = sum(bd["pair_loop_ns_per_entry"].values())
+    assert loops_ns * bd["table_entries"] == pytest.approx(1e9 * bd["pair_loops_s"])
+    assert bd["table_entries"] > data["throughput"]["sizes"][0]["rows"][0]["pairs_per_step"]  # the skin
     peer = data["throughput"]["peer"]
     assert peer["status"] in ("ok", "skipped", "unavailable") and (peer["status"] == "ok" or peer["reason"])
     for r in data["memory"]["sph"] + data["memory"]["sph_3d"]:

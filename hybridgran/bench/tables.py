@@ -300,11 +300,14 @@ def readme_table(data):
                 + ", ".join(f"{k.split('.')[-1]} {v:.0%}" for k, v in top)
                 + " | |"
             )
-        cap = (size.get("step_breakdown") or {}).get("pair_loops_cap_sph_vs_bound")
-        if cap is not None:
+        bd = size.get("step_breakdown") or {}
+        if bd.get("pair_loops_vs_bound_per_entry") is not None:
+            loops = " + ".join(f"{v:.2f}" for v in bd["pair_loop_ns_per_entry"].values())
             lines.append(
-                f"| sph_vs_bound of the two pair loops alone ({size['rows'][0]['n_particles']} particles, "
-                f"{size['step_breakdown']['threads']} thread(s)) | {cap:.2f} | |"
+                f"| the two pair loops per table entry over the bound ({size['rows'][0]['n_particles']} particles, "
+                f"{bd['threads']} thread(s); ns per entry; sph_vs_bound of the loops alone) | "
+                f"{bd['pair_loops_vs_bound_per_entry']:.2f} x ({loops} against {bd['bound_ns_per_entry']:.2f}; "
+                f"{bd['pair_loops_cap_sph_vs_bound']:.2f}) | <= {bd['pair_loops_vs_bound_per_entry_target']:g} x |"
             )
     peer = tp.get("peer") or {}
     if peer.get("status") == "ok":

@@ -15,7 +15,10 @@
   granular particles in random order (the solver's periodic re-sort by cell switched off) show what
   locality is worth. The step breakdown (per kernel, at the most threads) adds
   ``pair_loops_cap_sph_vs_bound``: a bound sum over the time of the step's two pair loops alone, the
-  ratio a step would reach if the law update, the table builds and the rest cost nothing.
+  ratio a step would reach if the law update, the table builds and the rest cost nothing; and its
+  inverse per table entry, ``pair_loops_vs_bound_per_entry`` (the two loops' ns per entry of the
+  moving particles' rows over the bound's; target <= PAIR_LOOPS_PER_ENTRY_TARGET), with each loop's
+  and the bound's ns per entry beside it.
 """
 
 import math
@@ -29,6 +32,9 @@ THROUGHPUT_BLOCKS = 5  # alternating blocks of steps and of bound sums; each sid
 # the step's two passes over the neighbour table (velocity gradient, momentum equation): the step
 # breakdown's bound time over theirs is the sph_vs_bound a step of these two loops alone would have
 PAIR_LOOP_KERNELS = ("velocity_gradient_", "accelerations_")
+# the two pair loops' time per table entry over the bound's: what they read per entry (4 values the
+# bound, 7 the gradient, 16-19 the momentum loop), each pair visited from both sides
+PAIR_LOOPS_PER_ENTRY_TARGET = 3.5
 
 
 # ---- SPH throughput ------------------------------------------------------------------------------
@@ -215,7 +221,9 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
         run.stepper.nl.build(p.pos, p.nf)
         per_kernel, step_s, p = step_breakdown(run, p, max(10, n_steps // 2))
         bound_s = _fastest_bound_sum(run, p)
-        loops_s = sum(v for k, v in per_kernel.items() if k.split(".")[-1].startswith(PAIR_LOOP_KERNELS))
+        loops = {k: v for k, v in per_kernel.items() if k.split(".")[-1].startswith(PAIR_LOOP_KERNELS)}
+        loops_s = sum(loops.values())
+        entries = int(run.stepper.nl.nnb[: p.nf].sum())
         breakdown = {
             "threads": max_threads,
             "step_time_s": step_s,
@@ -225,6 +233,11 @@ def sph_throughput(scene, settings, *, threads=(1, 2), n_steps=200, warm_steps=2
             "bound_sum_s": bound_s,
             "pair_loops_s": loops_s,
             "pair_loops_cap_sph_vs_bound": bound_s / loops_s if loops_s > 0 else None,
+            "table_entries": entries,
+            "bound_ns_per_entry": 1e9 * bound_s / entries,
+            "pair_loop_ns_per_entry": {k: 1e9 * v / entries for k, v in loops.items()},
+            "pair_loops_vs_bound_per_entry": loops_s / bound_s,
+            "pair_loops_vs_bound_per_entry_target": PAIR_LOOPS_PER_ENTRY_TARGET,
         }
     except Exception as exc:  # noqa: BLE001 - a diagnostic only
         breakdown = {"reason": f"{type(exc).__name__}: {exc}"}
