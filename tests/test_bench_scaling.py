@@ -23,7 +23,7 @@ def test_suites_scale_to_a_million_and_resolve_the_depth_in_full_only():
 
 def _row(dim, n, ns, nbytes, awake=True):
     return {"dimension": dim, "target_n_particles": n, "ns_per_particle_step": ns, "bytes_per_particle": nbytes,
-            "all_awake": awake, "threads": 2}  # fmt: skip
+            "all_awake": awake, "threads": 2, "table_build_ns_per_particle": ns / 4}  # fmt: skip
 
 
 def test_targets_compare_the_largest_size_with_the_smallest():
@@ -49,6 +49,7 @@ def test_scaling_rows_for_each_size_all_awake_and_memory_per_particle_flat(tmp_p
         # the bed collapses (walls removed) and nobody sleeps: each particle integrated at each step
         assert r["all_awake"] is True and r["max_speed_mps"] > 0
         assert r["n_steps"] > 0 and r["ns_per_particle_step"] <= r["mean_ns_per_particle_step"]
+        assert r["table_build_ns_per_particle"] > 0
         # the arrays alive at the end are within the measured peak
         assert r["table_bytes_per_particle"] + r["particle_array_bytes_per_particle"] <= 1.05 * r["bytes_per_particle"]
         # the table holds at least a row of the capacity's int32 entries per particle

@@ -4,19 +4,22 @@ collapsing bed from 1e4 to 1e6 particles, 2-D and quasi-3-D, each size in a proc
 A case is the scene at :func:`hybridgran.bench.memory.resolution_for` the count (the lattice's
 aspect kept, so that a particle has the same neighbours at every size), its walls removed from the
 geostatic start without settling (the bed collapses from the first step), sorted by cell as the
-solver's periodic re-sort would leave it, then SCALING_STEPS steps in SCALING_BLOCKS blocks. Sleep
-is off: only a collapse run enables it (:meth:`hybridgran.sph.stepper.Stepper.enable_sleep`), and
-every row checks that each particle was integrated at each step. The fastest block's time per
-particle-step counts (the development VM runs the same kernel up to 3 x slower for minutes at a
-time: :mod:`hybridgran.bench.throughput`). Memory is the peak RSS growth of the case over the
-process's footprint after a small warm-up run (kernels loaded; :func:`hybridgran.bench.memory.peak_rss_growth`)
-over the granular particles; the solver's arrays are split into the neighbour table and the rest,
-to show which part grows.
+solver's periodic re-sort would leave it, then SCALING_STEPS steps in SCALING_BLOCKS blocks; the
+fastest block's time per particle-step counts (the development VM runs the same kernel up to 3 x
+slower for minutes at a time: :mod:`hybridgran.bench.throughput`). Sleep is off: only a collapse
+run enables it (:meth:`hybridgran.sph.stepper.Stepper.enable_sleep`), and every row checks that
+each particle was integrated at each step. So few steps of a bed starting from rest seldom need a
+new neighbour table, so the table's build is timed on its own after them (fastest of
+SCALING_BLOCKS builds, ns per particle). Memory is the peak RSS growth of the case over the
+process's footprint after a small warm-up run (kernels loaded;
+:func:`hybridgran.bench.memory.peak_rss_growth`) over the granular particles; the solver's arrays
+are split into the neighbour table and the rest, to show which part grows.
 
 Targets: ns per particle-step at the largest size within SCALING_COST_RATIO x that at the smallest;
 bytes per particle at most BYTES_TARGET[dimension].
 """
 
+import math
 import time
 
 import numpy as np
@@ -60,6 +63,16 @@ def _timed_blocks(st, p, steps, blocks):
     return walls, p
 
 
+def _fastest_build(nl, p, repeats):
+    """Seconds of the fastest of ``repeats`` neighbour-table builds on the state ``p``."""
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        nl.build(p.pos, p.nf)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
 def scaling_probe(scene, settings, n_particles, steps=SCALING_STEPS, blocks=SCALING_BLOCKS):
     """In this process: a warm-up case (WARM_UP_BED: the kernels loaded, their memory in the baseline)
     for as many steps, then the timed case of ~n_particles (module docstring); its row."""
@@ -74,9 +87,9 @@ def scaling_probe(scene, settings, n_particles, steps=SCALING_STEPS, blocks=SCAL
         st, p = _collapsing_case(scene, settings, n_particles)
         builds = st.nl.n_builds
         walls, p = _timed_blocks(st, p, steps, blocks)
-        return st, p, walls, st.nl.n_builds - builds
+        return st, p, walls, st.nl.n_builds - builds, _fastest_build(st.nl, p, blocks)
 
-    (st, p, walls, builds), peak, how = peak_rss_growth(case)
+    (st, p, walls, builds, build_s), peak, how = peak_rss_growth(case)
     nf = p.nf
     per_block = (steps // blocks) * nf
     table = array_bytes(st.nl)
@@ -91,6 +104,7 @@ def scaling_probe(scene, settings, n_particles, steps=SCALING_STEPS, blocks=SCAL
         "ns_per_particle_step": 1e9 * min(walls) / per_block,
         "mean_ns_per_particle_step": 1e9 * sum(walls) / (per_block * blocks),
         "table_builds_in_window": int(builds),
+        "table_build_ns_per_particle": 1e9 * build_s / nf,
         "all_awake": st.sleep is None and st.awake_steps == nf * (steps // blocks) * blocks,
         "max_speed_mps": float(np.sqrt((p.vel[:nf] ** 2).sum(axis=1).max())),
         "bytes_per_particle": peak / nf,
@@ -128,6 +142,9 @@ def targets(rows):
     return {
         "dimension": rows[0]["dimension"],
         "cost_ratio_largest_over_smallest": ratio,
+        "table_build_cost_ratio_largest_over_smallest": (
+            ok[-1]["table_build_ns_per_particle"] / ok[0]["table_build_ns_per_particle"] if len(ok) > 1 else None
+        ),
         "cost_ratio_target": SCALING_COST_RATIO,
         "meets_cost_target": ratio <= SCALING_COST_RATIO if ratio is not None else None,
         "largest_bytes_per_particle": largest_bytes,

@@ -139,6 +139,7 @@ def write_tables(out_dir, data, stability_rows):
             "ns_per_particle_step",
             "mean_ns_per_particle_step",
             "table_builds_in_window",
+            "table_build_ns_per_particle",
             "all_awake",
             "bytes_per_particle",
             "table_bytes_per_particle",
