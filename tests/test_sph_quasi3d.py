@@ -47,18 +47,27 @@ def lattice(nx, ny, nz, s, sy):
 
 
 @pytest.mark.needs_jit
-def test_mirror_neighbours_match_brute_force():
+@pytest.mark.parametrize("r_list, n_moving, side", [(3e-3, 400, 0.02), (0.8e-3, 350, 0.006)])
+def test_mirror_neighbours_match_brute_force(r_list, n_moving, side):
+    """Every point and mirror image within the list radius; a wide radius (two slices of y across
+    the 5 mm depth) and a narrow one (13 slices: rows search a few), with dummy rows (moving
+    neighbours, no images)."""
     rng = np.random.default_rng(3)
-    depth, r_list = 5e-3, 3e-3
-    pos = np.column_stack([rng.uniform(0, 0.02, 400), rng.uniform(0, depth, 400), rng.uniform(0, 0.02, 400)])
-    nl = NeighbourList(2.5e-3, 0.5e-3, capacity=8, mirror_depth=depth).build(pos, 400)
-    for i in range(0, 400, 7):
+    depth, n = 5e-3, 400
+    pos = np.column_stack([rng.uniform(0, side, n), rng.uniform(0, depth, n), rng.uniform(0, side, n)])
+    nl = NeighbourList(r_list * 5 / 6, r_list / 6, capacity=8, mirror_depth=depth).build(pos, n_moving)
+    for i in range(0, n, 3):
         got = {(int(e & INDEX_MASK), int(e >> IMAGE_SHIFT)) for e in nl.nbr[i, : nl.nnb[i]]}
         want = set()
         for img, y in enumerate((pos[:, 1], -pos[:, 1], 2 * depth - pos[:, 1])):
             d = np.sqrt((pos[i, 0] - pos[:, 0]) ** 2 + (pos[i, 1] - y) ** 2 + (pos[i, 2] - pos[:, 2]) ** 2)
-            want |= {(int(j), img) for j in np.nonzero(d < r_list)[0] if not (img == 0 and j == i)}
+            if i >= n_moving:
+                d[n_moving:] = np.inf
+            if i < n_moving or img == 0:
+                want |= {(int(j), img) for j in np.nonzero(d < r_list)[0] if not (img == 0 and j == i)}
         assert got == want
+    entries = np.concatenate([nl.nbr[i, : nl.nnb[i]] for i in range(n)])
+    assert len(entries) > 2 * n and np.count_nonzero(entries >> IMAGE_SHIFT) > 0.02 * n  # pairs and images
 
 
 def _pairs_within(pos, r, depth, n_moving):

@@ -17,7 +17,11 @@ fluid around them (for the extrapolation of Adami et al. 2012), never each other
 
 Quasi-3-D (``mirror_depth`` W > 0): points are (x, y, z) with y across a channel 0 <= y <= W whose
 front and back walls are mirror planes (Libersky et al. 1993 ghost particles, generated on the fly,
-never stored). Cells are columns in the x-z plane holding every depth layer; an entry of a row is
+never stored). Cells are columns in the x-z plane (the particle order the solver re-sorts by), each
+cut into slices of y of the same width, so that a row searches only the slices within the list
+radius of its particle, or of its mirror images, across the depth: with many layers across the
+channel the support spans a part of it (at 1e6 particles in the paper bed's aspect, 14 layers, the
+columns alone made a build 3.5 x dearer per particle than at 1e4). An entry of a row is
 ``j | image << IMAGE_SHIFT`` (bit fields: an integer division per pair would cost as much as the
 kernel) with image 0 the point itself, 1 its mirror y -> -y, 2 its mirror y -> 2W - y, each kept
 only if its 3-D distance is within the list radius (a particle's own mirrors included).
@@ -40,56 +44,78 @@ CELL_SPLIT = 2  # cells per list radius
 
 @numba.njit(**JIT)
 def bin_points(pos, cell_size):
-    """Counting sort of points (N, 2) or (N, 3) into square cells in the x-z plane (the first and last
-    columns): (cell of each point, start offsets, sorted order, ncx, ncz). The grid spans the points'
-    extent (found here: numpy's column-wise min/max of a 12,000-point table took 0.5 ms)."""
+    """Counting sort of points (N, 2) or (N, 3) into square columns in the x-z plane (the first and
+    last coordinates), (N, 3) points also into slices of y of the same width within each column:
+    (column of each point, start offsets of each (column, slice) bin, sorted order, grid (ncx, ncz,
+    ny, lo_y)); bin b = column * ny + slice. The grid spans the points' extent (found here: numpy's
+    column-wise min/max of a 12,000-point table took 0.5 ms)."""
     n = pos.shape[0]
     zc = pos.shape[1] - 1
     lo_x = hi_x = pos[0, 0] if n else 0.0
     lo_z = hi_z = pos[0, zc] if n else 0.0
+    lo_y = hi_y = pos[0, 1] if n and zc == 2 else 0.0
     for i in range(n):
         lo_x = min(lo_x, pos[i, 0])
         hi_x = max(hi_x, pos[i, 0])
         lo_z = min(lo_z, pos[i, zc])
         hi_z = max(hi_z, pos[i, zc])
+        if zc == 2:
+            lo_y = min(lo_y, pos[i, 1])
+            hi_y = max(hi_y, pos[i, 1])
     lo_x -= 1e-12
     lo_z -= 1e-12
+    lo_y -= 1e-12
     ncx = max(1, int(math.ceil((hi_x + 1e-12 - lo_x) / cell_size)))
     ncz = max(1, int(math.ceil((hi_z + 1e-12 - lo_z) / cell_size)))
+    ny = max(1, int(math.ceil((hi_y + 1e-12 - lo_y) / cell_size)))
     cell = np.empty(n, np.int64)
+    bin_of = np.empty(n, np.int64)
     for i in range(n):
-        cx = int((pos[i, 0] - lo_x) / cell_size)
-        cz = int((pos[i, zc] - lo_z) / cell_size)
-        cx = min(max(cx, 0), ncx - 1)
-        cz = min(max(cz, 0), ncz - 1)
+        cx = min(max(int((pos[i, 0] - lo_x) / cell_size), 0), ncx - 1)
+        cz = min(max(int((pos[i, zc] - lo_z) / cell_size), 0), ncz - 1)
+        cy = min(max(int((pos[i, 1] - lo_y) / cell_size), 0), ny - 1) if zc == 2 else 0
         cell[i] = cx + ncx * cz
-    start = np.zeros(ncx * ncz + 1, np.int64)
+        bin_of[i] = cell[i] * ny + cy
+    start = np.zeros(ncx * ncz * ny + 1, np.int64)
     for i in range(n):
-        start[cell[i] + 1] += 1
-    for c in range(ncx * ncz):
-        start[c + 1] += start[c]
+        start[bin_of[i] + 1] += 1
+    for b in range(ncx * ncz * ny):
+        start[b + 1] += start[b]
     fill = start[:-1].copy()
     order = np.empty(n, np.int64)
     for i in range(n):
-        order[fill[cell[i]]] = i
-        fill[cell[i]] += 1
-    return cell, start, order, ncx, ncz
+        order[fill[bin_of[i]]] = i
+        fill[bin_of[i]] += 1
+    return cell, start, order, (ncx, ncz, ny, lo_y, cell_size)
 
 
 @numba.njit(**JIT)
-def _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, row):
+def _slices(lo, hi, grid):
+    """The y-slices (first, last + 1) of ``grid`` that can hold points with lo < y < hi."""
+    ny, lo_y, size = grid[2], grid[3], grid[4]
+    first = int(math.floor((lo - lo_y) / size))
+    last = int(math.floor((hi - lo_y) / size))
+    if last < 0 or first >= ny:
+        return 0, 0
+    return max(first, 0), min(last, ny - 1) + 1
+
+
+@numba.njit(**JIT)
+def _row(i, pos, n_moving, cell, start, order, grid, r2, depth, row):
     """Fill ``row`` (1-D, the capacity long) with point i's neighbours closer than sqrt(r2), found in
-    the cells within CELL_SPLIT of its own; returns their count (may exceed the capacity).
-    ``depth`` > 0: (N, 3) points between the mirror planes, a moving point's entries encoding the
-    image; else (N, 2) points, entries plain indices."""
+    the columns within CELL_SPLIT of its own, in the y-slices that it or its mirror images reach;
+    returns their count (may exceed the capacity). ``depth`` > 0: (N, 3) points between the mirror
+    planes, a moving point's entries encoding the image; else (N, 2) points, entries plain indices."""
     cap = row.shape[0]
     zc = pos.shape[1] - 1
+    ncx, ncz, ny = grid[0], grid[1], grid[2]
     c = cell[i]
     cx = c % ncx
     cz = c // ncx
     k = 0
     moving = i < n_moving
     n_img = 3 if depth > 0.0 and moving else 1
+    first, last = _row_slices(pos[i, 1] if depth > 0.0 else 0.0, math.sqrt(r2), depth, n_img, grid)
     for dz in range(-CELL_SPLIT, CELL_SPLIT + 1):
         z = cz + dz
         if z < 0 or z >= ncz:
@@ -98,8 +124,8 @@ def _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, row):
             x = cx + dx
             if x < 0 or x >= ncx:
                 continue
-            cc = x + ncx * z
-            for s in range(start[cc], start[cc + 1]):
+            cc = (x + ncx * z) * ny
+            for s in range(start[cc + first], start[cc + last]):
                 j = order[s]
                 if not moving and j >= n_moving:
                     continue
@@ -124,8 +150,24 @@ def _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, row):
     return k
 
 
+@numba.njit(**JIT)
+def _row_slices(yi, r, depth, n_img, grid):
+    """The y-slices (first, last + 1) holding every point whose image (n_img of them: y_j, -y_j,
+    2W - y_j) can lie within r of y_i: one run, as the direct window reaches the wall whose mirror
+    is within r (all slices without mirrors)."""
+    if depth <= 0.0:
+        return 0, grid[2]
+    first, last = _slices(yi - r, yi + r, grid)
+    for img in range(1, n_img):
+        lo = -yi - r if img == 1 else 2.0 * depth - yi - r
+        f, e = _slices(lo, lo + 2.0 * r, grid)
+        if e > f:
+            first, last = min(first, f), max(last, e)
+    return first, last
+
+
 @numba.njit(**PARALLEL)
-def fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, asleep, nbr, nnb):
+def fill_neighbours(pos, n_moving, cell, start, order, grid, r_list, depth, asleep, nbr, nnb):
     """Fill nbr (N, capacity) and nnb (N,); returns the largest neighbour count (> capacity: overflow).
     ``depth`` > 0: (N, 3) points between mirror planes, else (N, 2).
 
@@ -139,19 +181,19 @@ def fill_neighbours(pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, 
         if sleeping and i < n_moving and asleep[i]:
             nnb[i] = 0
         else:
-            nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr[i])
+            nnb[i] = _row(i, pos, n_moving, cell, start, order, grid, r2, depth, nbr[i])
     return nnb.max() if n > 0 else 0
 
 
 @numba.njit(**PARALLEL)
-def fill_rows(rows, pos, n_moving, cell, start, order, ncx, ncz, r_list, depth, nbr, nnb):
+def fill_rows(rows, pos, n_moving, cell, start, order, grid, r_list, depth, nbr, nnb):
     """Fill the rows ``rows`` as the last build would have (``pos`` the positions of that build);
     returns the largest count (> capacity: overflow)."""
     r2 = r_list * r_list
     most = 0
     for k in numba.prange(rows.shape[0]):
         i = rows[k]
-        nnb[i] = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr[i])
+        nnb[i] = _row(i, pos, n_moving, cell, start, order, grid, r2, depth, nbr[i])
         most = max(most, nnb[i])
     return most
 
@@ -173,7 +215,7 @@ def moved_more_than(pos, anchor, distance):
 
 
 @numba.njit(**PARALLEL)
-def rows_cover(rows, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr, nnb, stamp, scratch):
+def rows_cover(rows, pos, n_moving, cell, start, order, grid, r2, depth, nbr, nnb, stamp, scratch):
     """True if each row in ``rows`` lists every point (and mirror image) now closer than sqrt(r2) to
     its particle; the cells (``cell, start, order``) are of the current positions. The rows are dealt
     in turn to ``len(stamp)`` chunks run in parallel, each with its own ``stamp[c]`` (3 N + 1 int64,
@@ -193,8 +235,7 @@ def rows_cover(rows, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr
                 cell,
                 start,
                 order,
-                ncx,
-                ncz,
+                grid,
                 r2,
                 depth,
                 nbr,
@@ -208,13 +249,13 @@ def rows_cover(rows, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr
 
 
 @numba.njit(**JIT)
-def _row_covers(i, mark, marks, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, nbr, nnb, row):
+def _row_covers(i, mark, marks, pos, n_moving, cell, start, order, grid, r2, depth, nbr, nnb, row):
     """One row of :func:`rows_cover`: stamp row i's entries with ``mark``, then check that every point
     now within sqrt(r2) (found into ``row``) carries it."""
     for e in range(nnb[i]):
         v = nbr[i, e]
         marks[1 + 3 * (v & INDEX_MASK) + (v >> IMAGE_SHIFT)] = mark
-    k = _row(i, pos, n_moving, cell, start, order, ncx, ncz, r2, depth, row)
+    k = _row(i, pos, n_moving, cell, start, order, grid, r2, depth, row)
     if k > row.shape[0]:
         return False
     for e in range(k):
@@ -252,13 +293,13 @@ class NeighbourList:
         """(Re)build the table for points pos (N, 2) or (N, 3), the first n_moving of which move;
         ``asleep`` (n_moving,) uint8 marks sleeping particles (:func:`fill_neighbours`)."""
         n = len(pos)
-        cell, start, order, ncx, ncz = self._bin(pos)
+        cell, start, order, grid = self._bin(pos)
         while True:
             if self.nbr is None or self.nbr.shape != (n, self.capacity):
                 self.nbr = np.empty((n, self.capacity), np.int32)
                 self.nnb = np.empty(n, np.int64)
             most = fill_neighbours(
-                pos, n_moving, cell, start, order, ncx, ncz, self.r_list, self.mirror_depth, asleep, self.nbr, self.nnb
+                pos, n_moving, cell, start, order, grid, self.r_list, self.mirror_depth, asleep, self.nbr, self.nnb
             )
             if most <= self.capacity:
                 break
@@ -266,16 +307,16 @@ class NeighbourList:
         self.built = pos.copy()  # the positions of this build (rows filled later use them)
         self.anchor = self.built[:n_moving]
         self.cell = cell
-        self._bins = (cell, start, order, ncx, ncz)
+        self._bins = (cell, start, order, grid)
         self.n_builds += 1
         return self
 
     def fill_rows(self, rows, n_moving):
         """Give the rows ``rows`` (left empty for sleepers) their entries as of the last build, so the
         table stays valid as a whole; False if one overflows the capacity (then rebuild)."""
-        cell, start, order, ncx, ncz = self._bins
+        cell, start, order, grid = self._bins
         most = fill_rows(
-            rows, self.built, n_moving, cell, start, order, ncx, ncz, self.r_list, self.mirror_depth, self.nbr, self.nnb
+            rows, self.built, n_moving, cell, start, order, grid, self.r_list, self.mirror_depth, self.nbr, self.nnb
         )
         return most <= self.capacity
 
@@ -338,7 +379,8 @@ class NeighbourList:
         )
 
     def _bin(self, pos):
-        """(cell, start, order, ncx, ncz): the points binned in the x-z plane into cells of r_list / CELL_SPLIT."""
+        """(cell, start, order, grid): the points binned into columns of the x-z plane (and slices of y)
+        of side r_list / CELL_SPLIT (:func:`bin_points`)."""
         return bin_points(pos, self.r_list / CELL_SPLIT)
 
 
