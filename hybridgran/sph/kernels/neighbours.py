@@ -68,25 +68,32 @@ def bin_points(pos, cell_size):
     ncx = max(1, int(math.ceil((hi_x + 1e-12 - lo_x) / cell_size)))
     ncz = max(1, int(math.ceil((hi_z + 1e-12 - lo_z) / cell_size)))
     ny = max(1, int(math.ceil((hi_y + 1e-12 - lo_y) / cell_size)))
+    grid = (ncx, ncz, ny, lo_y, cell_size)
     cell = np.empty(n, np.int64)
-    bin_of = np.empty(n, np.int64)
+    start = np.zeros(ncx * ncz * ny + 1, np.int64)
     for i in range(n):
         cx = min(max(int((pos[i, 0] - lo_x) / cell_size), 0), ncx - 1)
         cz = min(max(int((pos[i, zc] - lo_z) / cell_size), 0), ncz - 1)
-        cy = min(max(int((pos[i, 1] - lo_y) / cell_size), 0), ny - 1) if zc == 2 else 0
         cell[i] = cx + ncx * cz
-        bin_of[i] = cell[i] * ny + cy
-    start = np.zeros(ncx * ncz * ny + 1, np.int64)
-    for i in range(n):
-        start[bin_of[i] + 1] += 1
+        start[_bin(pos, i, cell, grid) + 1] += 1
     for b in range(ncx * ncz * ny):
         start[b + 1] += start[b]
     fill = start[:-1].copy()
     order = np.empty(n, np.int64)
     for i in range(n):
-        order[fill[bin_of[i]]] = i
-        fill[bin_of[i]] += 1
-    return cell, start, order, (ncx, ncz, ny, lo_y, cell_size)
+        b = _bin(pos, i, cell, grid)  # recomputed, not stored: a build allocates no more than it returns
+        order[fill[b]] = i
+        fill[b] += 1
+    return cell, start, order, grid
+
+
+@numba.njit(**JIT)
+def _bin(pos, i, cell, grid):
+    """Bin of point i: its column's slice of y ((N, 3) points; the column itself for (N, 2))."""
+    if pos.shape[1] == 2:
+        return cell[i]
+    ny, lo_y, size = grid[2], grid[3], grid[4]
+    return cell[i] * ny + min(max(int((pos[i, 1] - lo_y) / size), 0), ny - 1)
 
 
 @numba.njit(**JIT)
@@ -281,6 +288,7 @@ class NeighbourList:
         self.nbr = None
         self.nnb = None
         self.anchor = None
+        self.built = None
         self.n_builds = 0
         self.cell = None
         self._stamp = None  # per-chunk marks of the rows rows_cover checks (kept between calls, never cleared)
@@ -304,7 +312,10 @@ class NeighbourList:
             if most <= self.capacity:
                 break
             self.capacity = int(most * 1.25) + 4
-        self.built = pos.copy()  # the positions of this build (rows filled later use them)
+        # the positions of this build (rows filled later use them), in place: no second copy at a build
+        if self.built is None or self.built.shape != pos.shape:
+            self.built = np.empty_like(pos)
+        self.built[:] = pos
         self.anchor = self.built[:n_moving]
         self.cell = cell
         self._bins = (cell, start, order, grid)
