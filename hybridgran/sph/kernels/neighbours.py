@@ -20,8 +20,8 @@ front and back walls are mirror planes (Libersky et al. 1993 ghost particles, ge
 never stored). Cells are columns in the x-z plane (the particle order the solver re-sorts by), each
 cut into slices of y of the same width, so that a row searches only the slices within the list
 radius of its particle, or of its mirror images, across the depth: with many layers across the
-channel the support spans a part of it (at 1e6 particles in the paper bed's aspect, 14 layers, the
-columns alone made a build 3.5 x dearer per particle than at 1e4). An entry of a row is
+channel the support spans only a part of it, and whole columns would make a build's cost per
+particle grow with the layer count. An entry of a row is
 ``j | image << IMAGE_SHIFT`` (bit fields: an integer division per pair would cost as much as the
 kernel) with image 0 the point itself, 1 its mirror y -> -y, 2 its mirror y -> 2W - y, each kept
 only if its 3-D distance is within the list radius (a particle's own mirrors included).
