@@ -34,8 +34,10 @@ def test_targets_compare_the_largest_size_with_the_smallest():
     assert t["cost_ratio_target"] == SCALING_COST_RATIO and t["meets_cost_target"] is True
     assert t["bytes_per_particle_target"] == BYTES_TARGET[3] and t["meets_bytes_target"] is False
     failed = {"dimension": 2, "target_n_particles": 10, "ns_per_particle_step": None, "bytes_per_particle": None}
-    t = targets([failed, _row(2, 100_000, 500.0, 800.0)])
-    assert t["cost_ratio_largest_over_smallest"] is None and t["meets_cost_target"] is None
+    for rows in ([failed, _row(2, 100_000, 500.0, 800.0)], [_row(2, 10_000, 400.0, 900.0), failed]):
+        t = targets(rows)  # a size that did not run: no check, rather than one over the sizes left
+        assert t["cost_ratio_largest_over_smallest"] is None and t["meets_cost_target"] is None
+        assert t["meets_bytes_target"] is None and t["all_awake"] is None
 
 
 def test_scaling_rows_for_each_size_all_awake_and_memory_per_particle_flat(tmp_path):

@@ -1,5 +1,5 @@
 """``python -m hybridgran.bench.probe FUNCTION JSON``: run one measurement (:data:`PROBES`: the memory
-probes of :mod:`hybridgran.bench.memory`, the size probe of :mod:`hybridgran.bench.scaling`,
+probes of :mod:`hybridgran.bench.memory`, the size probes of :mod:`hybridgran.bench.scaling`,
 a collapse run of :mod:`hybridgran.bench.depth`) in a
 process of its own, with the keyword arguments JSON, and print its result as one line
 ``BENCH-RESULT <json>`` (a fresh process: its peak memory is the measurement's alone)."""
@@ -12,6 +12,7 @@ PROBES = {
     "memory_probe": "hybridgran.bench.memory",
     "postprocess_probe": "hybridgran.bench.memory",
     "scaling_probe": "hybridgran.bench.scaling",
+    "warm_up_probe": "hybridgran.bench.scaling",
     "collapse_probe": "hybridgran.bench.depth",
 }
 RESULT_PREFIX = "BENCH-RESULT "

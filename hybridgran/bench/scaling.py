@@ -73,15 +73,21 @@ def _fastest_build(nl, p, repeats):
     return best
 
 
+def warm_up_probe(scene, settings, steps=SCALING_STEPS):
+    """In this process: the WARM_UP_BED case for ``steps`` steps; its dimension. Run in a process of
+    its own first, it compiles the kernels into Numba's cache: memory freed by the compiler would
+    otherwise be reused by the measured case and hide part of its growth."""
+    st, p = _collapsing_case(scene, {**settings, **WARM_UP_BED})
+    _timed_blocks(st, p, steps, 1)
+    return st.setup.dim
+
+
 def scaling_probe(scene, settings, n_particles, steps=SCALING_STEPS, blocks=SCALING_BLOCKS):
-    """In this process: a warm-up case (WARM_UP_BED: the kernels loaded, their memory in the baseline)
-    for as many steps, then the timed case of ~n_particles (module docstring); its row."""
+    """In this process: the warm-up case (kernels loaded from the cache, their memory in the
+    baseline), then the timed case of ~n_particles (module docstring); its row."""
     import numba
 
-    warm_st, warm_p = _collapsing_case(scene, {**settings, **WARM_UP_BED})
-    _timed_blocks(warm_st, warm_p, steps, 1)
-    dim = warm_st.setup.dim
-    del warm_st, warm_p
+    dim = warm_up_probe(scene, settings, steps)
 
     def case():
         st, p = _collapsing_case(scene, settings, n_particles)
@@ -117,9 +123,13 @@ def scaling_probe(scene, settings, n_particles, steps=SCALING_STEPS, blocks=SCAL
 
 
 def sph_scaling(scene, settings, counts, work_dir, timeout_s=900, dimensions=(2, 3)):
-    """scaling_probe for each dimension and count, each in its own process; rows (None + reason on
-    failure) and the target checks per dimension."""
+    """scaling_probe for each dimension and count, each in its own process after a warm_up_probe
+    process per dimension; rows (None + reason on failure) and the target checks per dimension."""
     rows = []
+    for dim in dimensions:
+        probe_in_child(
+            "warm_up_probe", {"scene": scene, "settings": {**settings, "physics.dimension": dim}}, timeout_s, work_dir
+        )
     for dim, n in ((dim, n) for dim in dimensions for n in counts):
         result, why = probe_in_child(
             "scaling_probe",
@@ -134,21 +144,25 @@ def sph_scaling(scene, settings, counts, work_dir, timeout_s=900, dimensions=(2,
 
 
 def targets(rows):
-    """The target checks of one dimension's rows (smallest to largest count)."""
-    ok = [r for r in rows if r["ns_per_particle_step"] is not None]
-    ratio = ok[-1]["ns_per_particle_step"] / ok[0]["ns_per_particle_step"] if len(ok) > 1 else None
-    bound = BYTES_TARGET[rows[0]["dimension"]]
-    largest_bytes = max((r["bytes_per_particle"] for r in ok), default=None)
+    """The target checks of one dimension's rows (smallest to largest count); None where a row the
+    check needs did not run."""
+    small, large = rows[0], rows[-1]
+    measured = all(r["ns_per_particle_step"] is not None for r in rows)
+
+    def ratio(key):
+        return large[key] / small[key] if len(rows) > 1 and small[key] and large[key] else None
+
+    cost = ratio("ns_per_particle_step")
+    largest_bytes = max(r["bytes_per_particle"] for r in rows) if measured else None
+    bound = BYTES_TARGET[small["dimension"]]
     return {
-        "dimension": rows[0]["dimension"],
-        "cost_ratio_largest_over_smallest": ratio,
-        "table_build_cost_ratio_largest_over_smallest": (
-            ok[-1]["table_build_ns_per_particle"] / ok[0]["table_build_ns_per_particle"] if len(ok) > 1 else None
-        ),
+        "dimension": small["dimension"],
+        "cost_ratio_largest_over_smallest": cost,
+        "table_build_cost_ratio_largest_over_smallest": ratio("table_build_ns_per_particle") if measured else None,
         "cost_ratio_target": SCALING_COST_RATIO,
-        "meets_cost_target": ratio <= SCALING_COST_RATIO if ratio is not None else None,
+        "meets_cost_target": cost <= SCALING_COST_RATIO if cost is not None else None,
         "largest_bytes_per_particle": largest_bytes,
         "bytes_per_particle_target": bound,
         "meets_bytes_target": largest_bytes <= bound if largest_bytes is not None else None,
-        "all_awake": all(r["all_awake"] for r in ok) if ok else None,
+        "all_awake": all(r["all_awake"] for r in rows) if measured else None,
     }
