@@ -16,10 +16,10 @@ from hybridgran.errors import HybridgranWarning, InputError
 # docs/measurements.md, "Benchmark, quick suite": SPH throughput on the paper bed (9,360 particles,
 # all awake) at 1 and 2 threads, and peak memory per particle at 2e4 particles (quasi-3-D, 2-D)
 SPH_PARTICLE_STEPS_PER_S = {1: 6.19e5, 2: 9.26e5}
-# docs/measurements.md, "Resource checks": peak RSS growth per particle (VmHWM, hybridgran.bench.memory)
-# of the one-sided bed, the larger of 2e4 and 1e5 particles (2-D 849 / 834 B, quasi-3-D 1,237 / 1,300 B),
-# over the process's own footprint after the kernels are loaded (169-307 MB: the larger)
-SPH_BYTES_PER_PARTICLE = {2: 849, 3: 1300}
+# docs/measurements.md, "cost and memory against size": the bench's scaling section, peak memory per
+# particle of a collapsing bed at 1e4-1e6 particles (2-D 854-1,012 B, quasi-3-D 1,450-1,651 B: the
+# largest), over the process's own footprint after the kernels are loaded (169-307 MB: the larger)
+SPH_BYTES_PER_PARTICLE = {2: 1012, 3: 1651}
 SPH_BASE_BYTES = 307e6
 # docs/measurements.md, "Resource checks": the LAMMPS collapse deck's peak RSS per rank, 39.8 MB with
 # 2,171 grains placed and 64.7 MB with 17,368 (the log's "Per MPI rank memory allocation" says 26.5 and
