@@ -44,6 +44,7 @@ from hybridgran.config.materials import load_materials
 from hybridgran.config.scene import SCHEMA
 from hybridgran.constitutive.lawfile import default_law_path
 from hybridgran.dem import collapse
+from hybridgran.errors import InstabilityError
 from hybridgran.io.files import output_folder, write_json
 from hybridgran.io.runfolder import load_run
 from hybridgran.reporting.compare import profile_difference
@@ -174,7 +175,10 @@ def run_case(case, rerun=False):
         from hybridgran.sph.run import run_collapse
 
         scene = collapse.resolve_scene(case["scene"], case["dem_preset"], case["overrides"])
-        summary = run_collapse(scene, law=case["law"], materials=case["materials"], out_dir=run_dir, overwrite=True)
+        try:
+            summary = run_collapse(scene, law=case["law"], materials=case["materials"], out_dir=run_dir, overwrite=True)
+        except InstabilityError:  # a result of the form: summary.json holds the diagnosis
+            summary = json.loads((run_dir / "summary.json").read_text())
     else:
         summary = collapse.run_crosscheck(
             case["engine"],
@@ -295,12 +299,20 @@ def target_table(rows):
         {
             "scene": r["scene"],
             "law_form": r["law_form"],
-            "met": [name for name, test in TARGETS if test(r)],
-            "missed": [name for name, test in TARGETS if not test(r)],
+            "met": [] if r["diagnosis"] else [name for name, test in TARGETS if test(r)],
+            "missed": [name for name, test in TARGETS if r["diagnosis"] or not test(r)],
         }
         for r in rows
         if r["engine"] == "sph"
     ]
+
+
+def unstable_row(case, summary):
+    """The row of a run that stopped with a diagnosed instability: no deposit, its diagnosis."""
+    values = dict.fromkeys(ROW_KEYS)
+    values.update(engine=case["engine"], scene=case["scene_name"], law_form=case["law_form"])
+    values.update(n_particles=summary.get("n_particles"), wall_time_s=summary.get("wall_time_s"))
+    return {**values, "diagnosis": summary.get("diagnosis")}
 
 
 def row(case, run, errs):
@@ -317,14 +329,14 @@ def row(case, run, errs):
         **{k: run.measure(k) for k in DEPOSIT_KEYS},
         **errs,
     }
-    return {k: values[k] for k in ROW_KEYS}
+    return {**{k: values[k] for k in ROW_KEYS}, "diagnosis": None}
 
 
 # ---- cost ---------------------------------------------------------------------------------------
 def cost_ratio(rows, scene):
     """DEM time to rest at the finest grain size of ``scene`` over each SPH form's, with both errors."""
     dem = [r for r in rows if r["scene"] == scene and r["engine"] == REFERENCE_ENGINE]
-    sph = [r for r in rows if r["scene"] == scene and r["engine"] == "sph"]
+    sph = [r for r in rows if r["scene"] == scene and r["engine"] == "sph" and not r["diagnosis"]]
     if not dem or not sph:
         return None
     finest = min(dem, key=lambda r: r["grain_diameter_m"])
@@ -487,9 +499,12 @@ def validate(
     cases = build_cases(spec, out_dir, law=law, materials=materials, nprocs=nprocs, hostfile=hostfile)
     log(f"{len(cases)} cases ({', '.join(Path(c['dir']).name for c in cases)})")
     results, scheduler_name = sweep.map_cases(_run_case_fresh if rerun else run_case, cases, jobs, scheduler)
-    runs = [load_run(c["dir"]) for c in cases]
+    stable = [res["summary"].get("status") != "unstable" for res in results]
+    runs = [load_run(c["dir"]) if ok else None for c, ok in zip(cases, stable)]
     references, ref_runs, sources = {}, {}, {}
     for case, run in zip(cases, runs):
+        if run is None:
+            continue
         if case["engine"] == REFERENCE_ENGINE:
             references.setdefault(case["scene_name"], []).append(run)
             sources[case["scene_name"]] = case["scene"]
@@ -498,9 +513,14 @@ def validate(
         ref_runs[name] = min(dem_runs, key=lambda r: r.summary["grain_diameter_m"])
         references[name] = reference(dem_runs, depth)
         references[name]["experiments"] = against_experiments(references[name])
-    rows = [row(c, r, errors(r, references[c["scene_name"]], ref_runs[c["scene_name"]])) for c, r in zip(cases, runs)]
+    rows = [
+        row(c, r, errors(r, references[c["scene_name"]], ref_runs[c["scene_name"]]))
+        if r is not None
+        else unstable_row(c, res["summary"])
+        for c, r, res in zip(cases, runs, results)
+    ]
     first = cases[0]["scene_name"]
-    dem_summaries = [r.summary for c, r in zip(cases, runs) if c["engine"] == REFERENCE_ENGINE]
+    dem_summaries = [r.summary for c, r in zip(cases, runs) if c["engine"] == REFERENCE_ENGINE and r is not None]
     result = {
         "preset": preset if isinstance(preset, str) else "custom",
         "hybridgran": __version__,
@@ -519,9 +539,9 @@ def validate(
         "jobs": int(jobs),
         "timing_note": None if int(jobs) == 1 else f"{jobs} cases ran side by side: their wall times share the cores",
         "cases": [
-            {**c, "reused": res["reused"], "at_rest": r.summary["at_rest"]} for c, res, r in zip(cases, results, runs)
+            {**c, "reused": res["reused"], "at_rest": res["summary"].get("at_rest")} for c, res in zip(cases, results)
         ],
     }
     write_json(out_dir / "validation.json", result)
-    write_page(out_dir / "validation.html", result, runs)
+    write_page(out_dir / "validation.html", result, [r for r in runs if r is not None])
     return result

@@ -72,7 +72,7 @@ def test_validation_json_contract_on_a_tiny_bed(tmp_path):
     assert {"rows", "reference", "cost_ratio"} <= set(saved) and (tmp_path / "validation.html").is_file()
     rows = saved["rows"]
     assert [r["engine"] for r in rows] == ["lammps"] * 3 + ["sph"] * len(validation.law_forms())
-    assert all(tuple(r) == validation.ROW_KEYS for r in rows)
+    assert all(tuple(r) == (*validation.ROW_KEYS, "diagnosis") for r in rows)
     ref = saved["reference"]
     for key in ("initial_width_m", "initial_height_m", "runout_m", "final_height_m", "angle_of_repose_deg"):
         assert key in ref
@@ -127,3 +127,33 @@ def test_validate_hands_the_hostfile_and_ranks_to_every_dem_run(tmp_path, monkey
         with pytest.raises(RuntimeError, match="stop here"):
             validation.run_case(case)
     assert seen == [("lammps", d, 4, str(hosts)) for d in TINY_PRESET.diameters]
+
+
+def test_a_form_that_blows_up_is_a_row_with_its_diagnosis(tmp_path, monkeypatch):
+    """An SPH case that stops with a diagnosed instability is a result of its form: run_case returns its
+    summary (and records it for reuse), its row has no deposit and the diagnosis, it misses every target
+    and the cost ratio leaves it out."""
+    import hybridgran.sph.run as sph_run
+    from hybridgran.errors import InstabilityError
+
+    def blow_up(scene, *, out_dir, **kwargs):
+        out_dir.mkdir(parents=True, exist_ok=True)
+        summary = {"status": "unstable", "diagnosis": "particles clumping", "n_particles": 9, "wall_time_s": 1.0}
+        (out_dir / "summary.json").write_text(json.dumps(summary))
+        raise InstabilityError("particles clumping")
+
+    monkeypatch.setattr(sph_run, "run_collapse", blow_up)
+    case = dict(engine="sph", scene="one-sided", scene_name="one-sided", law_form="paper", dem_preset="quick")
+    case.update(overrides=TINY, law=None, materials=None, dir=str(tmp_path / "sph_paper"), hash="h")
+    out = validation.run_case(case)
+    assert out["summary"]["diagnosis"] == "particles clumping" and not out["reused"]
+    assert validation.run_case(case)["reused"]
+    bad = validation.unstable_row(case, out["summary"])
+    assert bad["diagnosis"] == "particles clumping" and bad["runout_m"] is None and bad["wall_time_s"] == 1.0
+    (targets,) = validation.target_table([bad])
+    assert targets["met"] == [] and len(targets["missed"]) == len(validation.TARGETS)
+    good = {**bad, "law_form": "elastoplastic", "diagnosis": None, "wall_time_s": 2.0}
+    good.update({k: 0.0 for k in validation.ROW_KEYS if k.startswith("err_")})
+    dem = {**good, "engine": "lammps", "law_form": None, "grain_diameter_m": 1e-3, "wall_time_s": 8.0}
+    cost = validation.cost_ratio([dem, bad, good], "one-sided")
+    assert [f["law_form"] for f in cost["forms"]] == ["elastoplastic"] and cost["ratio"] == 4.0

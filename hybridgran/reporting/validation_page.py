@@ -53,6 +53,7 @@ def _rows_html(rows):
         "L2 0.05 s",
         "L2 0.1 s",
         "L2 final",
+        "stopped",
     )
     body = [
         (
@@ -72,6 +73,7 @@ def _rows_html(rows):
                 _fmt(r[k], digits=2)
                 for k in ("err_profile_l2_t0.01", "err_profile_l2_t0.05", "err_profile_l2_t0.1", "err_profile_l2_final")
             ),
+            (r.get("diagnosis") or "")[:160],
         )
         for r in rows
     ]

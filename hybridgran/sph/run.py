@@ -18,7 +18,7 @@ from hybridgran.column.output import PRODUCTS, CollapseRecorder
 from hybridgran.errors import InputError, InstabilityError
 from hybridgran.io import checkpoint
 from hybridgran.io.console import progress_wanted
-from hybridgran.io.files import atomic_path, read_json, write_json
+from hybridgran.io.files import atomic_path, provenance_path, read_json, write_json
 from hybridgran.io.runfiles import RunFiles, summary_of
 from hybridgran.sph.kernels.sleep import asleep_mask
 from hybridgran.sph.state import (
@@ -300,7 +300,7 @@ class Run:
         return {
             "engine": "sph",
             "scene": sc.name,
-            "scene_source": sc.source,
+            "scene_source": provenance_path(sc.source) if sc.source else sc.source,
             "kind": sc.kind,
             "status": status or ("unstable" if self.diagnosis else "ok"),
             "diagnosis": self.diagnosis,
@@ -321,7 +321,7 @@ class Run:
                 self.stepper.awake_steps / self.stepping_wall if self.stepping_wall > 0 else None
             ),
             "law": {
-                "path": str(getattr(law, "path", "")),
+                "path": provenance_path(law.path) if getattr(law, "path", None) else "",
                 "description": law.data.get("description", ""),
                 "provenance": law.data.get("provenance", {}),
                 "moduli_source": s.moduli_source,

@@ -296,6 +296,20 @@ def dilated_mean_stress(p, q, q_max, shear_increment, a1, a2, a4, p_norm, rho, q
 
 
 @numba.njit(**JIT)
+def plastic_return(p, q, shear_increment, dt, e_acc, rho_c, rho, a1, a2, a4, p_norm, law, qs):
+    """(p, r) of the trial state (mean stress p, deviator norm q = sqrt(J2)) after the return to the
+    cone: the mean stress with the plastic dilatancy, and the factor r <= 1 of the deviator (1: elastic)."""
+    shear_rate = shear_increment / dt if dt > 0.0 else 0.0
+    q_max = cone_limit(p, e_acc, rho_c, shear_rate, law, qs)
+    if q <= q_max:
+        return p, 1.0
+    p_d = dilated_mean_stress(p, q, q_max, shear_increment, a1, a2, a4, p_norm, rho, qs)
+    if p_d != p:
+        q_max = cone_limit(max(p_d, 0.0), e_acc, rho_c, shear_rate, law, qs)
+    return p_d, min(q_max / q, 1.0)
+
+
+@numba.njit(**JIT)
 def radial_distribution_cs(phi, phi_max):
     """Carnahan-Starling g0(phi), phi capped at phi_max."""
     p = min(phi, phi_max)
@@ -444,18 +458,13 @@ def quasi_static_update_2d(i, lxx, lxz, lzx, lzz, dt, sig, sig_int, sig0, strain
         ay = ny - p
         az = nz - p
         q = math.sqrt(0.5 * (ax * ax + ay * ay + az * az) + nt * nt)
-        shear_rate = math.sqrt(2.0 * de) / dt if dt > 0.0 else 0.0
-        q_max = cone_limit(p, e_new, rho_c, shear_rate, law, qs)
-        if q > q_max:
-            p_d = dilated_mean_stress(p, q, q_max, math.sqrt(2.0 * de), a1, a2, a4, p_norm, rho[i], qs)
-            if p_d != p:
-                q_max = cone_limit(max(p_d, 0.0), e_new, rho_c, shear_rate, law, qs)
-            r = min(q_max / q, 1.0)
-            nx = p_d + r * ax
-            ny = p_d + r * ay
-            nz = p_d + r * az
+        p_r, r = plastic_return(p, q, math.sqrt(2.0 * de), dt, e_new, rho_c, rho[i], a1, a2, a4, p_norm, law, qs)
+        if r < 1.0 or p_r != p:
+            p = p_r
+            nx = p + r * ax
+            ny = p + r * ay
+            nz = p + r * az
             nt = r * nt
-            p = p_d
     f = packing_factor(rho_new / qs.rho_particle, qs) if p > 0.0 else 0.0
     sig_int[i, 0] = nx
     sig_int[i, 1] = ny
@@ -587,20 +596,15 @@ def quasi_static_update_3d(i, L, dt, sig, sig_int, sig0, strain, e_acc, rho, law
         b1 = n1 - p
         b2 = n2 - p
         q = math.sqrt(0.5 * (b0 * b0 + b1 * b1 + b2 * b2) + t01 * t01 + t12 * t12 + t20 * t20)
-        shear_rate = math.sqrt(2.0 * de) / dt if dt > 0.0 else 0.0
-        q_max = cone_limit(p, e_new, rho_c, shear_rate, law, qs)
-        if q > q_max:
-            p_d = dilated_mean_stress(p, q, q_max, math.sqrt(2.0 * de), a1, a2, a4, p_norm, rho[i], qs)
-            if p_d != p:
-                q_max = cone_limit(max(p_d, 0.0), e_new, rho_c, shear_rate, law, qs)
-            r = min(q_max / q, 1.0)
-            n0 = p_d + r * b0
-            n1 = p_d + r * b1
-            n2 = p_d + r * b2
+        p_r, r = plastic_return(p, q, math.sqrt(2.0 * de), dt, e_new, rho_c, rho[i], a1, a2, a4, p_norm, law, qs)
+        if r < 1.0 or p_r != p:
+            p = p_r
+            n0 = p + r * b0
+            n1 = p + r * b1
+            n2 = p + r * b2
             t01 *= r
             t12 *= r
             t20 *= r
-            p = p_d
     f = packing_factor(rho_new / qs.rho_particle, qs) if p > 0.0 else 0.0
     _store_6(sig_int, sig, i, f, n0, n1, n2, t01, t12, t20)
     strain[i, 0] += de0
