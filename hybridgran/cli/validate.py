@@ -65,7 +65,9 @@ def handler(args):
         f"angle {ref['angle_of_repose_deg']:.1f} deg"
     )
     for r in result["rows"]:
-        if r["engine"] == "sph":
+        if r["engine"] == "sph" and r["diagnosis"]:
+            print(f"SPH {r['law_form']} on {r['scene']}: stopped: {r['diagnosis']}")
+        elif r["engine"] == "sph":
             print(
                 f"SPH {r['law_form']} on {r['scene']}: runout {100 * r['err_runout_rel']:+.0f} %, angle "
                 f"{r['err_angle_deg']:+.1f} deg, final profile {r['err_profile_l2_final']:.3f} H0"
