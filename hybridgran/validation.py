@@ -163,14 +163,19 @@ def _case(engine, scene, preset, overrides, tag, mats_values, law_hash, out_dir)
 
 def run_case(case, rerun=False):
     """Run one case into its folder, or reuse the folder's run when its hash matches; returns
-    {'summary': summary.json, 'reused': bool}. Module-level so a process pool or Dask can ship it."""
+    {'summary': summary.json, 'reused': bool}. A LAMMPS case of the same hash that was stopped after
+    its first restart file continues from it (``crosscheck --resume``), so a long series killed at any
+    point (a session's end, a batch job's time limit) loses at most one restart interval.
+    Module-level so a process pool or Dask can ship it."""
     run_dir = Path(case["dir"])
     record = run_dir.with_name(run_dir.name + ".case.json")  # beside the run folder, which the run owns
-    if not rerun and record.is_file() and (run_dir / "summary.json").is_file():
+    same = not rerun and record.is_file() and json.loads(record.read_text()).get("hash") == case["hash"]
+    if same and (run_dir / "summary.json").is_file():
         summary = json.loads((run_dir / "summary.json").read_text())
-        if json.loads(record.read_text()).get("hash") == case["hash"] and summary.get("status") != "partial":
+        if summary.get("status") != "partial":
             return {"summary": summary, "reused": True}
-    record.unlink(missing_ok=True)
+    resume = same and case["engine"] == REFERENCE_ENGINE and collapse.has_restart(run_dir)
+    write_json(record, case)  # before the run, so that a stopped one is known as this case
     if case["engine"] == "sph":
         from hybridgran.sph.run import run_collapse
 
@@ -189,9 +194,9 @@ def run_case(case, rerun=False):
             materials=case["materials"],
             nprocs=case["nprocs"],
             hostfile=case["hostfile"],
-            overwrite=True,
+            overwrite=not resume,
+            resume=resume,
         )
-    write_json(record, case)
     return {"summary": summary, "reused": False}
 
 

@@ -157,3 +157,30 @@ def test_a_form_that_blows_up_is_a_row_with_its_diagnosis(tmp_path, monkeypatch)
     dem = {**good, "engine": "lammps", "law_form": None, "grain_diameter_m": 1e-3, "wall_time_s": 8.0}
     cost = validation.cost_ratio([dem, bad, good], "one-sided")
     assert [f["law_form"] for f in cost["forms"]] == ["elastoplastic"] and cost["ratio"] == 4.0
+
+
+@pytest.mark.parametrize("restart", [True, False])
+def test_a_stopped_dem_case_of_the_same_hash_resumes_from_its_restart(tmp_path, monkeypatch, restart):
+    """A LAMMPS case whose record has the case's hash but whose run did not finish continues with
+    crosscheck --resume once it wrote a restart file, and runs again from the start before that."""
+    calls = []
+
+    def crosscheck(*args, overwrite=False, resume=False, **kwargs):
+        calls.append((overwrite, resume))
+        return {"status": "ok"}
+
+    monkeypatch.setattr(collapse, "run_crosscheck", crosscheck)
+    case = dict(engine="lammps", scene="one-sided", scene_name="one-sided", law_form=None, dem_preset="quick")
+    case.update(overrides=TINY, law=None, materials=None, nprocs=1, hostfile=None, hash="h")
+    case["dir"] = str(tmp_path / "lammps_case")
+    dem = tmp_path / "lammps_case" / "dem"
+    dem.mkdir(parents=True)
+    (tmp_path / "lammps_case.case.json").write_text(json.dumps(case))
+    if restart:
+        (dem / "dump.settled.txt").write_text("")
+        (dem / "restart.a").write_text("")
+    validation.run_case(case)
+    assert calls == [(not restart, restart)]
+    (tmp_path / "lammps_case.case.json").write_text(json.dumps({**case, "hash": "another"}))
+    validation.run_case(case)
+    assert calls[-1] == (True, False)  # another case's folder is run again from the start

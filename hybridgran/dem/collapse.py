@@ -308,6 +308,12 @@ def processes_in(folder):
     return pids
 
 
+def has_restart(out_dir):
+    """Whether the cross-check in ``out_dir`` reached its first restart file (``--resume`` can continue it)."""
+    dem = Path(out_dir) / "dem"
+    return (dem / "dump.settled.txt").is_file() and any((dem / name).is_file() for name in RESTART_FILES)
+
+
 def prepare_resume(engine, run_dir, dt):
     """The newest readable restart file of the cross-check in ``run_dir`` (its name, the deck's
     ``resume``); the dumps and status lines written after it are removed (they are written again, and a
