@@ -77,6 +77,9 @@ choose_wait_policy(os.environ, others_running())
 FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
 JIT = dict(cache=True, fastmath=FASTMATH, nogil=True)
 PARALLEL = dict(JIT, parallel=True)
+# loops whose result must not depend on how a process got its kernels (compiled or from the cache):
+# with fast-math the Shepard filter's sums reassociated differently in the two (an ulp, then chaos)
+PARALLEL_STRICT = dict(PARALLEL, fastmath=False)
 STRICT = dict(cache=True, fastmath=False)
 
 _PACKAGE = Path(__file__).resolve().parent

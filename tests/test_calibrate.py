@@ -56,9 +56,12 @@ def test_outputs_follow_the_contract(quick, states, summary):
         assert (quick / name).stat().st_size > 10_000
     law = Law.load(quick / "law.json")
     assert law.mu_i["mu_2"] >= law.mu_i["mu_s"] > 0
-    # dense packings dilate in shear and loose ones less: phi_c within the packings sheared
-    phis = law.dilatancy["points"]["packing_fraction"]
-    assert law.dilatancy["k"] > 0 and min(phis) < law.dilatancy["phi_c"] < max(phis)
+    # dense packings dilate more in shear (k > 0), and the packing of zero dilatancy is the critical
+    # state the steady runs reach at their lowest I, an independent measure of it (paper preset: 0.559
+    # against 0.567; quick: 0.543 against 0.563)
+    steady = law.mu_i["points"]
+    phi_steady = steady["packing_fraction"][int(np.argmin(steady["inertial_number"]))]
+    assert law.dilatancy["k"] > 0 and abs(law.dilatancy["phi_c"] - phi_steady) < 0.03
 
 
 def test_the_law_covers_the_density_of_the_built_in_beds(quick, summary):

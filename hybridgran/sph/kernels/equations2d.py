@@ -39,7 +39,7 @@ import math
 import numba
 import numpy as np
 
-from hybridgran.jit import JIT, PARALLEL
+from hybridgran.jit import JIT, PARALLEL, PARALLEL_STRICT
 from hybridgran.sph.kernels.constitutive import collisional_pressure_viscosity, quasi_static_update_2d
 from hybridgran.sph.kernels.smoothing import support_factor, w2, wendland2_gradient_factor, wendland_shape
 
@@ -394,7 +394,7 @@ def summation_density_2d(pos, mass, nf, nbr, nnb, h):
     return out
 
 
-@numba.njit(**PARALLEL)
+@numba.njit(**PARALLEL_STRICT)
 def shepard_density_2d(pos, rho, mass, nf, nbr, nnb, h, out):
     """Shepard-filtered bulk density (Colagrossi & Landrini 2003, J. Comput. Phys. 191, 448):
     out_i = sum_j m_j W_ij / sum_j (m_j / rho_j) W_ij over i itself and its neighbours (dummies

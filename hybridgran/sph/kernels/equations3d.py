@@ -32,7 +32,7 @@ import math
 import numba
 import numpy as np
 
-from hybridgran.jit import JIT, PARALLEL
+from hybridgran.jit import JIT, PARALLEL, PARALLEL_STRICT
 from hybridgran.sph.kernels.constitutive import collisional_pressure_viscosity, quasi_static_update_3d
 from hybridgran.sph.kernels.neighbours import IMAGE_SHIFT, INDEX_MASK
 from hybridgran.sph.kernels.smoothing import support_factor, w3, wendland3_gradient_factor, wendland_shape
@@ -497,7 +497,7 @@ def summation_density_3d(pos, mass, nf, nbr, nnb, h, depth):
     return out
 
 
-@numba.njit(**PARALLEL)
+@numba.njit(**PARALLEL_STRICT)
 def shepard_density_3d(pos, rho, mass, nf, nbr, nnb, h, depth, out):
     """The Shepard-filtered bulk density of :func:`equations2d.shepard_density_2d`, images included."""
     w0 = w3(0.0, h)
