@@ -46,7 +46,7 @@ def test_a_stopped_collapse_prints_one_line_and_resumes(tmp_path, sig):
     assert proc.poll() is None
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 128 + sig
+    assert proc.returncode == 128 + sig, err
     lines = err.strip().splitlines()
     assert lines == [f"hybridgran collapse: stopped by {sig.name}; --resume continues from its last checkpoint"]
     assert (out / CHECKPOINT).is_file() and read_json(out / "summary.json")["status"] == "partial"
@@ -54,6 +54,26 @@ def test_a_stopped_collapse_prints_one_line_and_resumes(tmp_path, sig):
         assert not [p.name for p in folder.iterdir() if p.name.startswith(".")]  # no temporaries left
     finish(cli(out, "--resume"))
     assert read_json(out / "summary.json")["status"] == "ok"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_during_a_numba_compile_stops_once_the_compile_ends(sig):
+    """A stop that lands in Numba's compiler would be swallowed by a ctypes callback or break the
+    kernel's cache entry: it waits while the compiler lock is held, then stops within a few retries."""
+    from numba.core.compiler_lock import global_compiler_lock
+
+    from hybridgran.io.children import RETRY_S, Stopped, stop_signals
+
+    compiled = False
+    with pytest.raises(Stopped) as stopped, stop_signals():
+        with global_compiler_lock:
+            os.kill(os.getpid(), sig)
+            time.sleep(10 * RETRY_S)  # the handler runs here, retries, and must not raise
+            compiled = True
+        released = time.perf_counter()
+        time.sleep(1.0)
+    assert compiled and stopped.value.signum == sig
+    assert time.perf_counter() - released < 0.5  # raised at the first retry after the release
 
 
 FAKE_ENGINE = """

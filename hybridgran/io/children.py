@@ -61,17 +61,30 @@ def owned(proc):
 
 
 class Stopped(KeyboardInterrupt):
-    """SIGTERM (or SIGHUP) received: raised like Ctrl-C's KeyboardInterrupt so that every cleanup runs."""
+    """SIGINT, SIGTERM or SIGHUP received: raised like Ctrl-C's KeyboardInterrupt so that every cleanup runs."""
 
     def __init__(self, signum):
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
 
 
+RETRY_S = 0.02  # a signal that lands while Numba compiles is delivered again after this
+
+
+def numba_compiling():
+    """Whether this thread holds Numba's compiler lock. An exception raised in there is swallowed by
+    an llvmlite ctypes callback (the signal is lost) or leaves a kernel's cache entry half made (a
+    RuntimeError from Numba's cache), so a stop waits for the compile to end."""
+    lock = sys.modules.get("numba.core.compiler_lock")
+    return lock is not None and lock.global_compiler_lock.is_locked()
+
+
 @contextmanager
-def stop_signals(signums=(signal.SIGTERM, signal.SIGHUP)):
-    """While the block runs, ``signums`` raise :class:`Stopped` (in the main thread; elsewhere a no-op).
-    A forked child (a figure worker, which its pool ends by SIGTERM) dies of the signal as by default."""
+def stop_signals(signums=(signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
+    """While the block runs, ``signums`` raise :class:`Stopped` (in the main thread; elsewhere a no-op),
+    once no Numba compile is under way. SIGINT is taken only where Python's own Ctrl-C handler has it
+    (not where a shell started hybridgran with SIGINT ignored). A forked child (a figure worker, which
+    its pool ends by SIGTERM) dies of the signal as by default."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -82,8 +95,14 @@ def stop_signals(signums=(signal.SIGTERM, signal.SIGHUP)):
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
             return
+        if numba_compiling():
+            timer = threading.Timer(RETRY_S, os.kill, (owner, signum))
+            timer.daemon = True
+            timer.start()
+            return
         raise Stopped(signum)
 
+    signums = [s for s in signums if s != signal.SIGINT or signal.getsignal(s) is signal.default_int_handler]
     previous = {s: signal.signal(s, raise_stopped) for s in signums}
     try:
         yield
