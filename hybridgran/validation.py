@@ -34,7 +34,7 @@ reference of its scene and writes ``validation.json`` and ``validation.html``.
 import hashlib
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +44,7 @@ from hybridgran.config.materials import load_materials
 from hybridgran.config.scene import SCHEMA
 from hybridgran.constitutive.lawfile import default_law_path
 from hybridgran.dem import collapse
-from hybridgran.errors import InstabilityError
+from hybridgran.errors import InputError, InstabilityError
 from hybridgran.io.files import output_folder, write_json
 from hybridgran.io.runfolder import load_run
 from hybridgran.reporting.compare import profile_difference
@@ -93,15 +93,31 @@ class Preset:
     diameters: tuple
     dem_engines: tuple = (REFERENCE_ENGINE,)
     overrides: dict = field(default_factory=dict)
+    name: str = "custom"
 
 
 PRESETS = {
     # the cross-check's quick bed (half size, 5 mm channel): 1.75-1.25 mm grains, 2.9-4 across the
     # channel (2 mm grains jam between the front and back walls, hybridgran/dem/collapse.py)
-    "quick": Preset("quick", ("one-sided",), (1.75e-3, 1.5e-3, 1.25e-3)),
+    "quick": Preset("quick", ("one-sided",), (1.75e-3, 1.5e-3, 1.25e-3), name="quick"),
     # the paper bed, both collapses, down to 7 grains across the channel (about 71,000 grains)
-    "full": Preset("full", ("one-sided", "two-sided"), (1.25e-3, 1.0e-3, 0.85e-3, 0.7e-3)),
+    "full": Preset("full", ("one-sided", "two-sided"), (1.25e-3, 1.0e-3, 0.85e-3, 0.7e-3), name="full"),
 }
+
+
+SCENES = ("one-sided", "two-sided")
+
+
+def preset_for(name, scenes=None):
+    """Preset ``name`` with only ``scenes`` (names from its own scenes; ``None``: all of them). The cases
+    keep their hashes, so a run of one scene reuses (and is reused by) a run of the whole preset."""
+    preset = PRESETS[name]
+    if not scenes:
+        return preset
+    unknown = sorted(set(scenes) - set(preset.scenes))
+    if unknown:
+        raise InputError(f"--scene {unknown[0]}: preset {name} has the scenes {', '.join(preset.scenes)}")
+    return replace(preset, scenes=tuple(s for s in preset.scenes if s in scenes))
 
 
 # ---- cases --------------------------------------------------------------------------------------
@@ -527,7 +543,8 @@ def validate(
     first = cases[0]["scene_name"]
     dem_summaries = [r.summary for c, r in zip(cases, runs) if c["engine"] == REFERENCE_ENGINE and r is not None]
     result = {
-        "preset": preset if isinstance(preset, str) else "custom",
+        "preset": spec.name,
+        "scenes": list(spec.scenes),
         "hybridgran": __version__,
         "law_forms": list(law_forms()),
         "rows": rows,

@@ -31,8 +31,10 @@ DEM_OVERFILL = 1.2  # lammps_inputs/collapse.in's overfill: the grains placed pe
 SPH_FIRST_COMPILE_S = 25.0
 # docs/measurements.md, the paper scene: 2.3 MB a VTU frame of 9,360 particles
 VTU_BYTES_PER_PARTICLE = 2.3e6 / 9360
-# docs/measurements.md, "hybridgran run": the quick LAMMPS cross-check, 1,729 grains in 52 s
-DEM_QUICK_GRAINS, DEM_QUICK_WALL_S, DEM_QUICK_D_M, DEM_QUICK_T_END_S = 1729, 52.0, 1.5e-3, 2.0
+# measured LAMMPS cross-checks by MPI ranks: (grains, wall time s, grain diameter m, t_end s). 1 rank:
+# docs/measurements.md, "hybridgran run", the quick bed; 2 ranks: docs/measurements.md, "validate
+# --preset full", the paper bed at 1.0 mm (1.6 x what the quick bed's rate over 2 ranks gives)
+DEM_WALL_REFERENCES = {1: (1729, 52.0, 1.5e-3, 2.0), 2: (24882, 1013.0, 1.0e-3, 2.0)}
 DEM_PACKING = 0.6  # assumption: a poured bed of glass beads (the shear cell's settled packing is 0.59)
 # docs/measurements.md, "Calibration": 4 packings x 3 normal stresses x 2 paths + 12 steady runs, 2 jobs
 CALIBRATION_WALL_S = {"quick": 240.0, "paper": 3600.0}
@@ -93,10 +95,12 @@ def dem_grains(scene):
 
 def dem_wall_s(scene, np_ranks):
     """Estimated wall time (s, at most: the run stops at rest) of a DEM cross-check of ``scene``."""
-    d = scene.dem["grain_diameter_m"]
+    ranks = max(np_ranks, 1)
+    measured = max(k for k in DEM_WALL_REFERENCES if k <= ranks)
+    grains, wall, d_ref, t_end_ref = DEM_WALL_REFERENCES[measured]
     # wall time ~ grains x steps; steps ~ t_end / dt with dt ~ d (fixed stiffness and density)
-    wall = DEM_QUICK_WALL_S * dem_grains(scene) / DEM_QUICK_GRAINS * (DEM_QUICK_D_M / d)
-    return wall * scene.dem["t_end_s"] / DEM_QUICK_T_END_S / max(np_ranks, 1)
+    wall *= dem_grains(scene) / grains * (d_ref / scene.dem["grain_diameter_m"]) * scene.dem["t_end_s"] / t_end_ref
+    return wall * measured / ranks  # beyond the ranks measured: assumed to scale perfectly
 
 
 def dem_bytes(grains, np_ranks):

@@ -19,6 +19,12 @@ def add_cli(subparsers):
         ),
     )
     p.add_argument("--preset", default="quick", choices=sorted(validation.PRESETS))
+    p.add_argument(
+        "--scene",
+        action="append",
+        choices=validation.SCENES,
+        help="validate only this scene of the preset (repeatable; default: all the preset's scenes)",
+    )
     p.add_argument("--law", default=None, help="law JSON of the SPH runs (default: the embedded law)")
     p.add_argument("--materials", default=None, help="materials TOML (default: glass beads)")
     add_np(p)
@@ -47,7 +53,7 @@ def handler(args):
     _check_machine(args)
     with runlog.stage(f"validate ({args.preset})"):
         result = validation.validate(
-            args.preset,
+            _preset(args),
             args.out,
             law=args.law,
             materials=args.materials,
@@ -82,12 +88,19 @@ def handler(args):
     return 0
 
 
+def _preset(args):
+    """The preset named by --preset, cut to the --scene ones."""
+    from hybridgran import validation
+
+    return validation.preset_for(args.preset, args.scene)
+
+
 def _dry_run(args):
     from hybridgran import validation
     from hybridgran.cli import estimates
     from hybridgran.dem import collapse
 
-    cases = validation.build_cases(args.preset, args.out, law=args.law, materials=args.materials, nprocs=args.np)
+    cases = validation.build_cases(_preset(args), args.out, law=args.law, materials=args.materials, nprocs=args.np)
     estimate = {}
     for case in cases:
         scene = collapse.resolve_scene(case["scene"], case["dem_preset"], case["overrides"])
@@ -109,7 +122,7 @@ def _check_machine(args):
     from hybridgran.dem import collapse
 
     materials = load_materials(args.materials)
-    cases = validation.build_cases(args.preset, args.out, law=args.law, materials=args.materials, nprocs=args.np)
+    cases = validation.build_cases(_preset(args), args.out, law=args.law, materials=args.materials, nprocs=args.np)
     costs = []
     for case in cases:
         scene = collapse.resolve_scene(case["scene"], case["dem_preset"], case["overrides"])
