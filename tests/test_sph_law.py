@@ -17,6 +17,7 @@ from hybridgran.sph.kernels.constitutive import (
     moduli_at,
     packing_factor,
     quasi_static_update_2d,
+    shift_parted_tension,
     steady_friction,
 )
 
@@ -173,6 +174,23 @@ def test_parted_particle_carries_again_at_the_density_where_it_parted(law):
     assert np.all(p_s[rho_s > rho_parted + margin] > 0.0)
     assert rho[0] == pytest.approx(rho0, rel=1e-12)
     assert intact[0, :3].mean() == pytest.approx(800.0, rel=1e-9)
+
+
+def test_a_density_filter_moves_parted_tension_as_a_step_of_that_density_would(law):
+    """Particle 0 parted (isotropic tension), particle 1 compressive. A step of isotropic compression
+    takes 0's density from rho0 to rho1 and its tension towards zero; the filter's shift, handed the
+    same two densities, must give the same intact stress, and leave particle 1's alone."""
+    qs, table = quasi_static(law)
+    rho0 = 0.55 * qs.rho_particle
+    stepped = np.array([[-50.0, -50.0, -50.0, 0.0]])
+    rho = np.array([rho0])
+    quasi_static_update_2d(0, -0.5, 0.0, 0.0, -0.5, 1e-3, np.zeros((1, 4)), stepped, ZERO, np.zeros((1, 4)),
+                           np.zeros(1), rho, law.arrays, qs, table)  # fmt: skip
+    assert rho[0] > rho0 and -50.0 < stepped[0, 0] < 0.0  # compacted, still parted
+    filtered = np.array([[-50.0, -50.0, -50.0, 0.0], [300.0, 200.0, 250.0, 10.0]])
+    shift_parted_tension(np.array([0, 1]), filtered, np.array([rho0, rho0]), np.array([rho[0], 1.1 * rho0]), table, qs)
+    np.testing.assert_allclose(filtered[0], stepped[0], rtol=1e-12, atol=1e-9)
+    assert filtered[1].tolist() == [300.0, 200.0, 250.0, 10.0]
 
 
 def test_packing_factor():

@@ -1,13 +1,14 @@
 """Keyword-only entry points to the Numba kernels a step calls, so that a call site names what it
 passes (the kernels take up to 21 positional arguments). Each wrapper passes its arguments on, in
 the kernel's order, to the kernel of the same name in :mod:`hybridgran.sph.kernels.equations2d`,
-:mod:`hybridgran.sph.kernels.equations3d` or :mod:`hybridgran.sph.kernels.sleep`: the kernels, and
+:mod:`hybridgran.sph.kernels.equations3d`, :mod:`hybridgran.sph.kernels.sleep` or
+:mod:`hybridgran.sph.kernels.constitutive`: the kernels, and
 so the results, are those of a positional call. Arrays as in equations2d's docstring.
 """
 
+from hybridgran.sph.kernels import constitutive, sleep
 from hybridgran.sph.kernels import equations2d as eq2
 from hybridgran.sph.kernels import equations3d as eq3
-from hybridgran.sph.kernels import sleep
 
 
 # ---- 2-D plane strain ----------------------------------------------------------------------------
@@ -185,9 +186,14 @@ def dummies_read(*, nf, n, nbr, nnb, quiet, n_quiet):
     return sleep.dummies_read(nf, n, nbr, nnb, quiet, n_quiet)
 
 
+# ---- constitutive --------------------------------------------------------------------------------
+def shift_parted_tension(*, active, sig_int, rho_old, rho, table, qs):
+    constitutive.shift_parted_tension(active, sig_int, rho_old, rho, table, qs)
+
+
 def kernel_module(name):
     """The module of the kernel the wrapper ``name`` calls (a step breakdown books its time there)."""
-    return next(m for m in (eq2, eq3, sleep) if hasattr(m, name)).__name__
+    return next(m for m in (eq2, eq3, sleep, constitutive) if hasattr(m, name)).__name__
 
 
 __all__ = [

@@ -472,23 +472,9 @@ class Stepper:
         rho_old = p.rho[act]
         p.rho[act] = out[act]
         if s.qs.form != PAPER:
-            self._shift_parted_tension(p, act, rho_old)
-
-    def _shift_parted_tension(self, p, act, rho_old):
-        """A parted particle's tension records its density since it parted (constitutive.py): the
-        filter's change of density shifts it by K ln(rho_new/rho_old), K = (A1 + 2 A2)/3 at the
-        old density, as a step of that volumetric strain would."""
-        s = self.setup
-        sig_int = p.sig_int[act]
-        n_normal = 3
-        parted = sig_int[:, :n_normal].sum(1) <= 0.0
-        if not parted.any():
-            return
-        grid = s.qs.table_rho0 + s.qs.table_drho * np.arange(len(s.table))
-        rho_c = np.clip(rho_old[parted], s.qs.rho_lo, s.qs.rho_hi)
-        k = (np.interp(rho_c, grid, s.table[:, 0]) + 2.0 * np.interp(rho_c, grid, s.table[:, 1])) / 3.0
-        shift = k * np.log(p.rho[act][parted] / rho_old[parted])
-        p.sig_int[act[parted], :n_normal] += shift[:, None]
+            self.kernels.shift_parted_tension(
+                active=act, sig_int=p.sig_int, rho_old=rho_old, rho=p.rho, table=s.table, qs=s.qs
+            )
 
     def check(self, p, step, t, dt, stage="collapse"):
         """Raise InstabilityError naming the term, the particles, the step and the time."""

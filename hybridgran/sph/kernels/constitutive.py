@@ -413,6 +413,23 @@ def parted_mean_stress(trace_old, a1, a2, rho_old, rho_new):
     return trace_old / 3.0 + (a1 + 2.0 * a2) / 3.0 * math.log(rho_new / rho_old)
 
 
+@numba.njit(**STRICT)
+def shift_parted_tension(active, sig_int, rho_old, rho, table, qs):
+    """After a density filter: a parted particle's tension records its density since it parted (the
+    module docstring), so the filter's change of density, rho_old[j] -> rho[active[j]], moves its
+    mean intact stress as a step of that volumetric strain would (:func:`parted_mean_stress`, the
+    moduli at the old density). Compressive particles keep their stress."""
+    for j in range(len(active)):
+        i = active[j]
+        trace = sig_int[i, 0] + sig_int[i, 1] + sig_int[i, 2]
+        if trace > 0.0:
+            continue
+        a1, a2, _ = moduli_at(table, qs, min(max(rho_old[j], qs.rho_lo), qs.rho_hi))
+        shift = parted_mean_stress(trace, a1, a2, rho_old[j], rho[i]) - trace / 3.0
+        for c in range(3):
+            sig_int[i, c] += shift
+
+
 @numba.njit(**JIT)
 def new_density(rho, trace_l, dt, qs):
     """Continuity over one step, floored at PHI_MIN."""
