@@ -277,6 +277,7 @@ def _check_collapse(out, summary, engine):
 def test_lammps_quick_collapse(lammps_run):
     out, summary = lammps_run
     _check_collapse(out, summary, "lammps")
+    assert summary["deck"] == "hybridgran/engines/decks/collapse.in"  # the same on every machine
     model = summary["contact_model"]  # granular_model.in, its inputs as passed and what it derived
     assert model["file"] == "granular_model.in" and model["inputs"]["mur"] == load_materials().rolling_friction
     assert set(model["derived"]) >= {"Fref", "kR", "xgt"}

@@ -60,6 +60,7 @@ from hybridgran.dem.packing import (
 from hybridgran.errors import EngineError, InputError
 from hybridgran.io.dumps import iter_frames
 from hybridgran.io.figures import pyplot
+from hybridgran.io.files import provenance_path
 from hybridgran.io.runfiles import RunFiles, summary_of
 
 QUICK_GRAIN_DIAMETER_M = 1.5e-3
@@ -552,7 +553,7 @@ class CollapseOutputs:
             "initial_height_m": h0,
             "scene_height_m": scene.height_m,
             "materials": {**materials.as_dict(), "dem_grain_diameter_m": d},
-            "deck": str(deck),
+            "deck": provenance_path(deck),
             "deck_parameters": deck_parameters,
             "contact_model": contact_model,
             "versions": {

@@ -33,8 +33,8 @@ def provenance_path(path):
     """``path`` as a run's provenance records it: a file shipped with the package as
     ``hybridgran/<path inside the package>`` (the same on every machine), any other file as given."""
     package = Path(__file__).resolve().parents[1]
-    try:
-        return "hybridgran/" + Path(path).resolve().relative_to(package).as_posix()
+    try:  # absolute but not resolved: the decks are reached through the package's link to lammps_inputs/
+        return "hybridgran/" + Path(os.path.abspath(path)).relative_to(package).as_posix()
     except ValueError:
         return str(path)
 
