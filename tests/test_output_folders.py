@@ -166,3 +166,15 @@ def test_the_postprocessor_never_writes_into_a_run_folder(earlier, tmp_path):
     post = tmp_path / "post"
     first = postprocess_dumps(atoms, contacts, cell, post, progress=False)
     assert postprocess_dumps(atoms, contacts, cell, post, progress=False) == first
+
+
+def test_a_runs_provenance_names_packaged_files_the_same_on_every_machine(tmp_path):
+    """Decks (reached through the package's link to lammps_inputs/), the embedded law: recorded as
+    hybridgran/<path in the package>; a user's own file as given."""
+    from hybridgran.constitutive.lawfile import default_law_path
+    from hybridgran.engines import deck_path
+    from hybridgran.io.files import provenance_path
+
+    assert provenance_path(deck_path("collapse.in")) == "hybridgran/engines/decks/collapse.in"
+    assert provenance_path(default_law_path()) == "hybridgran/data/laws/default_law.json"
+    assert provenance_path(tmp_path / "deck.in") == str(tmp_path / "deck.in")
