@@ -11,37 +11,54 @@
 * ``workers=1`` without an address runs the cases one after the other in this process, so their
   wall times are measured on an otherwise idle machine.
 
-The command-line spelling is ``--scheduler ADDRESS|pool`` with ``--jobs N`` workers.
+The command-line spelling is ``--scheduler ADDRESS|pool`` with ``--jobs N`` workers. ``on_result``
+hears of each case as it finishes (in the order they finish), so a long sweep can write what it has.
 """
 
 from hybridgran.errors import InputError
 
 
-def map_cases(function, args, workers=2, scheduler=None):
+def map_cases(function, args, workers=2, scheduler=None, on_result=None):
     """``[function(a) for a in args]`` run through the scheduler above; returns (results in the order of
-    ``args``, the name of the scheduler used). An address without ``dask.distributed`` installed is an
-    InputError that says so."""
+    ``args``, the name of the scheduler used). ``on_result(i, result)`` is called in this process as
+    case i finishes. An address without ``dask.distributed`` installed is an InputError that says so."""
     args = list(args)
     workers = max(1, int(workers))
+    heard = on_result or (lambda i, result: None)
     if workers == 1 and not scheduler:
-        return [function(a) for a in args], "in process, one case at a time"
+        results = []
+        for i, a in enumerate(args):
+            results.append(function(a))
+            heard(i, results[-1])
+        return results, "in process, one case at a time"
     if scheduler != "pool":
         try:
-            from dask.distributed import Client, LocalCluster
+            from dask.distributed import Client, LocalCluster, as_completed
         except ImportError:
             if scheduler:
                 message = f"scheduler {scheduler!r} needs dask.distributed: pip install 'dask[distributed]'"
                 raise InputError(message) from None
         else:
-            return _map_dask(Client, LocalCluster, function, args, workers, scheduler)
-    from concurrent.futures import ProcessPoolExecutor
+            return _map_dask(Client, LocalCluster, as_completed, function, args, workers, scheduler, heard)
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(function, args))
+        futures = {pool.submit(function, a): i for i, a in enumerate(args)}
+        results = _gather(as_completed(futures), futures, len(args), heard)
     return results, f"concurrent.futures.ProcessPoolExecutor({workers})"
 
 
-def _map_dask(client_type, cluster_type, function, args, workers, scheduler):
+def _gather(finished, index, n, heard):
+    """Results by case index from futures as they finish (``index``: future -> case index)."""
+    results = [None] * n
+    for future in finished:
+        i = index[future]
+        results[i] = future.result()
+        heard(i, results[i])
+    return results
+
+
+def _map_dask(client_type, cluster_type, as_completed, function, args, workers, scheduler, heard):
     if scheduler:
         client, cluster = client_type(scheduler), None
     else:
@@ -50,7 +67,8 @@ def _map_dask(client_type, cluster_type, function, args, workers, scheduler):
         )
         client = client_type(cluster)
     try:
-        results = client.gather(client.map(function, args, pure=False))
+        futures = client.map(function, args, pure=False)
+        results = _gather(as_completed(futures), {f: i for i, f in enumerate(futures)}, len(args), heard)
     finally:
         client.close()
         if cluster is not None:

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran import __version__
+from hybridgran import __version__, sweep
 from hybridgran.config.materials import load_materials
 from hybridgran.config.scene import SCHEMA
 from hybridgran.constitutive.lawfile import default_law_path
@@ -54,6 +54,12 @@ PROFILE_TIMES_S = (0.01, 0.05, 0.1)  # and the final profile
 DEFAULT_LAW_FORM = "elastoplastic"  # the solver's one form while the scene schema has no law.form
 FULL_RESOLUTION_D_M = 2.0e-4  # the paper's beads
 REFERENCE_ENGINE = "lammps"
+ERROR_KEYS = (
+    "err_runout_rel",
+    "err_angle_deg",
+    *(f"err_profile_l2_t{t:g}" for t in PROFILE_TIMES_S),
+    "err_profile_l2_final",
+)
 ROW_KEYS = (
     "engine",
     "scene",
@@ -65,10 +71,7 @@ ROW_KEYS = (
     "runout_m",
     "final_height_m",
     "angle_of_repose_deg",
-    "err_runout_rel",
-    "err_angle_deg",
-    *(f"err_profile_l2_t{t:g}" for t in PROFILE_TIMES_S),
-    "err_profile_l2_final",
+    *ERROR_KEYS,
 )
 DEPOSIT_KEYS = ("runout_m", "final_height_m", "angle_of_repose_deg")
 # what a law form must reach against the converged DEM (hybridgran's validation targets)
@@ -143,11 +146,7 @@ def build_cases(preset, out_dir, *, law=None, materials=None, nprocs=1, hostfile
     law_hash = hashlib.sha256(Path(law_path).read_bytes()).hexdigest()
     forms = law_forms()
     cases = []
-    for scene in preset.scenes:
-        for engine in preset.dem_engines:
-            for d in preset.diameters:
-                overrides = {**preset.overrides, "dem.grain_diameter_m": d}
-                cases.append(_case(engine, scene, preset, overrides, f"d{d * 1e3:g}mm", mats_values, None, out_dir))
+    for scene in preset.scenes:  # the SPH first: minutes, where the DEM series takes hours
         for form in forms:
             overrides = dict(preset.overrides)
             if "law.form" in SCHEMA:
@@ -155,6 +154,10 @@ def build_cases(preset, out_dir, *, law=None, materials=None, nprocs=1, hostfile
             case = _case("sph", scene, preset, overrides, form, mats_values, law_hash, out_dir)
             case.update(law_form=form, law=str(law_path))
             cases.append(case)
+        for engine in preset.dem_engines:
+            for d in preset.diameters:  # coarsest first
+                overrides = {**preset.overrides, "dem.grain_diameter_m": d}
+                cases.append(_case(engine, scene, preset, overrides, f"d{d * 1e3:g}mm", mats_values, None, out_dir))
     for case in cases:
         case.update(materials=None if materials is None else str(materials), nprocs=int(nprocs))
         case["hostfile"] = None if hostfile is None else str(hostfile)
@@ -315,7 +318,8 @@ def errors(run, ref, ref_run):
 
 
 def target_table(rows):
-    """For each SPH row: the targets of :data:`TARGETS` it meets and misses."""
+    """For each SPH row compared with a reference: the targets of :data:`TARGETS` it meets and misses
+    (a row whose scene has no DEM run yet, in a partial validation, has none)."""
     return [
         {
             "scene": r["scene"],
@@ -324,7 +328,7 @@ def target_table(rows):
             "missed": [name for name, test in TARGETS if r["diagnosis"] or not test(r)],
         }
         for r in rows
-        if r["engine"] == "sph"
+        if r["engine"] == "sph" and (r["diagnosis"] or r["err_profile_l2_final"] is not None)
     ]
 
 
@@ -511,59 +515,85 @@ def validate(
     log=print,
 ):
     """Run (or reuse) every case of ``preset``, compare, and write OUT/validation.json and
-    OUT/validation.html; return the validation dict."""
-    from hybridgran import sweep
-    from hybridgran.reporting.validation_page import write_page
-
+    OUT/validation.html; return the validation dict. Both files are rewritten as each case finishes
+    (``status`` "partial", the cases still to run under ``pending``), so a series stopped after hours
+    leaves the comparison of what it finished."""
     out_dir = output_folder(out_dir)
     spec = PRESETS[preset] if isinstance(preset, str) else preset
     cases = build_cases(spec, out_dir, law=law, materials=materials, nprocs=nprocs, hostfile=hostfile)
     log(f"{len(cases)} cases ({', '.join(Path(c['dir']).name for c in cases)})")
-    results, scheduler_name = sweep.map_cases(_run_case_fresh if rerun else run_case, cases, jobs, scheduler)
-    stable = [res["summary"].get("status") != "unstable" for res in results]
-    runs = [load_run(c["dir"]) if ok else None for c, ok in zip(cases, stable)]
-    references, ref_runs, sources = {}, {}, {}
-    for case, run in zip(cases, runs):
-        if run is None:
-            continue
-        if case["engine"] == REFERENCE_ENGINE:
-            references.setdefault(case["scene_name"], []).append(run)
-            sources[case["scene_name"]] = case["scene"]
-    for name, dem_runs in references.items():
-        depth = collapse.resolve_scene(sources[name], spec.dem_preset, spec.overrides).depth_m
-        ref_runs[name] = min(dem_runs, key=lambda r: r.summary["grain_diameter_m"])
-        references[name] = reference(dem_runs, depth)
-        references[name]["experiments"] = against_experiments(references[name])
+    finished = [None] * len(cases)
+    setting = {"jobs": int(jobs), "scheduler": None, "materials": materials}
+
+    def heard(i, result):
+        finished[i] = result
+        if any(r is None for r in finished):
+            compare(spec, cases, finished, out_dir, **setting)
+
+    function = _run_case_fresh if rerun else run_case
+    results, setting["scheduler"] = sweep.map_cases(function, cases, jobs, scheduler, on_result=heard)
+    return compare(spec, cases, results, out_dir, **setting)
+
+
+def compare(spec, cases, results, out_dir, *, jobs, scheduler, materials=None):
+    """validation.json and validation.html of the cases with a result (``results[i]``: run_case's dict, or
+    None while case i has not finished); returns the validation dict."""
+    from hybridgran.reporting.validation_page import write_page
+
+    done = [(c, res) for c, res in zip(cases, results) if res is not None]
+    runs = [load_run(c["dir"]) if res["summary"].get("status") != "unstable" else None for c, res in done]
+    references, ref_runs = _references(spec, done, runs)
     rows = [
-        row(c, r, errors(r, references[c["scene_name"]], ref_runs[c["scene_name"]]))
-        if r is not None
-        else unstable_row(c, res["summary"])
-        for c, r, res in zip(cases, runs, results)
+        unstable_row(c, res["summary"])
+        if r is None
+        else row(c, r, errors(r, references[c["scene_name"]], ref_runs[c["scene_name"]]))
+        if c["scene_name"] in references
+        else row(c, r, dict.fromkeys(ERROR_KEYS))
+        for (c, res), r in zip(done, runs)
     ]
     first = cases[0]["scene_name"]
-    dem_summaries = [r.summary for c, r in zip(cases, runs) if c["engine"] == REFERENCE_ENGINE and r is not None]
+    dem_summaries = [r.summary for (c, _), r in zip(done, runs) if c["engine"] == REFERENCE_ENGINE and r is not None]
+    pending = [Path(c["dir"]).name for c, res in zip(cases, results) if res is None]
     result = {
         "preset": spec.name,
         "scenes": list(spec.scenes),
+        "status": "partial" if pending else "complete",
+        "pending": pending,
         "hybridgran": __version__,
         "law_forms": list(law_forms()),
         "rows": rows,
-        "reference": references[first],
+        "reference": references.get(first),
         "references": references,
         "cost_ratio": cost_ratio(rows, first),
         "targets": target_table(rows),
-        "full_resolution_cost": full_resolution_cost(dem_summaries, cases[0]["scene"], materials),
+        "full_resolution_cost": full_resolution_cost(dem_summaries, cases[0]["scene"], materials)
+        if dem_summaries
+        else None,
         "profile_times_s": list(PROFILE_TIMES_S),
         "stated_constants": stated_constants(
             collapse.resolve_scene(cases[0]["scene"], spec.dem_preset, spec.overrides), materials
         ),
-        "scheduler": scheduler_name,
+        "scheduler": scheduler,
         "jobs": int(jobs),
         "timing_note": None if int(jobs) == 1 else f"{jobs} cases ran side by side: their wall times share the cores",
-        "cases": [
-            {**c, "reused": res["reused"], "at_rest": res["summary"].get("at_rest")} for c, res in zip(cases, results)
-        ],
+        "cases": [{**c, "reused": res["reused"], "at_rest": res["summary"].get("at_rest")} for c, res in done],
     }
     write_json(out_dir / "validation.json", result)
     write_page(out_dir / "validation.html", result, [r for r in runs if r is not None])
     return result
+
+
+def _references(spec, done, runs):
+    """Per scene with a DEM run: (its reference deposit, its finest DEM run)."""
+    by_scene, sources = {}, {}
+    for (case, _), run in zip(done, runs):
+        if run is not None and case["engine"] == REFERENCE_ENGINE:
+            by_scene.setdefault(case["scene_name"], []).append(run)
+            sources[case["scene_name"]] = case["scene"]
+    references, ref_runs = {}, {}
+    for name, dem_runs in by_scene.items():
+        depth = collapse.resolve_scene(sources[name], spec.dem_preset, spec.overrides).depth_m
+        ref_runs[name] = min(dem_runs, key=lambda r: r.summary["grain_diameter_m"])
+        references[name] = reference(dem_runs, depth)
+        references[name]["experiments"] = against_experiments(references[name])
+    return references, ref_runs

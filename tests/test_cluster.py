@@ -72,6 +72,16 @@ def test_sweep_runs_in_process_and_refuses_a_scheduler_without_dask():
             sweep.map_cases(abs, [1], workers=2, scheduler="tcp://nowhere:8786")
 
 
+@pytest.mark.parametrize("workers, scheduler", [(1, None), (2, "pool")])
+def test_a_sweep_reports_each_case_as_it_finishes(workers, scheduler):
+    """on_result hears every case once, with its index and result, before map_cases returns."""
+    heard = []
+    results, _ = sweep.map_cases(
+        abs, [-1, 2, -3], workers=workers, scheduler=scheduler, on_result=lambda *a: heard.append(a)
+    )
+    assert sorted(heard) == [(0, 1), (1, 2), (2, 3)] and results == [1, 2, 3]
+
+
 def test_slurm_time_format():
     assert batch.slurm_time(3725.2) == "1:02:06" and batch.slurm_time(59) == "0:00:59"
 

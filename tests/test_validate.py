@@ -66,12 +66,27 @@ def test_case_hash_follows_the_scene_materials_and_law(tmp_path):
 
 
 @pytest.mark.lammps
-def test_validation_json_contract_on_a_tiny_bed(tmp_path):
+def test_validation_json_contract_on_a_tiny_bed(tmp_path, monkeypatch):
+    run_case, seen = validation.run_case, []
+
+    def noting_what_was_written(case, rerun=False):  # validation.json as it stood when this case began
+        path = tmp_path / "validation.json"
+        seen.append(json.loads(path.read_text()) if path.is_file() else None)
+        return run_case(case, rerun)
+
+    monkeypatch.setattr(validation, "run_case", noting_what_was_written)
     result = validation.validate(TINY_PRESET, tmp_path, log=lambda *a: None)
+    monkeypatch.undo()
     saved = json.loads((tmp_path / "validation.json").read_text())
     assert {"rows", "reference", "cost_ratio"} <= set(saved) and (tmp_path / "validation.html").is_file()
     rows = saved["rows"]
-    assert [r["engine"] for r in rows] == ["lammps"] * 3 + ["sph"] * len(validation.law_forms())
+    n_sph = len(validation.law_forms())
+    assert [r["engine"] for r in rows] == ["sph"] * n_sph + ["lammps"] * 3
+    # rewritten after each case: partial, with the cases still to run, until the last
+    assert seen[0] is None and [len(s["rows"]) for s in seen[1:]] == list(range(1, len(rows)))
+    assert all(s["status"] == "partial" and len(s["pending"]) == len(rows) - len(s["rows"]) for s in seen[1:])
+    assert seen[n_sph]["reference"] is None and seen[n_sph + 1]["reference"] is not None  # from the first DEM run
+    assert saved["status"] == "complete" and saved["pending"] == []
     assert all(tuple(r) == (*validation.ROW_KEYS, "diagnosis") for r in rows)
     ref = saved["reference"]
     for key in ("initial_width_m", "initial_height_m", "runout_m", "final_height_m", "angle_of_repose_deg"):
@@ -83,9 +98,9 @@ def test_validation_json_contract_on_a_tiny_bed(tmp_path):
     for r in rows:
         if r["runout_m"] is not None:
             assert r["runout_m"] == pytest.approx(ref["runout_m"] * (1 + r["err_runout_rel"]), rel=1e-9)
-    finest = min(rows[:3], key=lambda r: r["grain_diameter_m"])
+    finest = min(rows[n_sph:], key=lambda r: r["grain_diameter_m"])
     assert finest["err_profile_l2_final"] == 0.0 and finest["err_profile_l2_t0.05"] == 0.0
-    sph = rows[3]
+    sph = rows[0]
     nx, nz = collapse.resolve_scene("one-sided", "quick", {**TINY, "dem.grain_diameter_m": 2e-3}).lattice
     assert sph["n_particles"] == nx * nz * 3 and sph["spacing_m"] == 2e-3 and sph["grain_diameter_m"] is None
     cost = saved["cost_ratio"]

@@ -136,6 +136,12 @@ def _targets_html(targets):
     return "<ul>" + "".join(lines) + "</ul>"
 
 
+def _pending_html(pending):
+    if not pending:
+        return ""
+    return f"<p><b>Partial</b>: {len(pending)} case(s) still to run ({_e(', '.join(pending))}).</p>"
+
+
 def write_page(path, result, runs):
     """Write validation.html for ``result`` (the validation dict) and its runs (CollapseRun, case order)."""
     path = Path(path)
@@ -145,6 +151,7 @@ def write_page(path, result, runs):
         f"</head><body><h1>Validation: SPH law forms against the DEM ({_e(result['preset'])})</h1>",
         f"<p>hybridgran {_e(__version__)}; law forms {_e(', '.join(result['law_forms']))}; cases run by "
         f"{_e(result['scheduler'])}.{' ' + _e(result['timing_note']) if result['timing_note'] else ''}</p>",
+        _pending_html(result.get("pending") or []),
         "<section id='reference'><h2>DEM reference</h2>"
         + "".join(_reference_html(ref) for ref in result["references"].values())
         + "</section>",
