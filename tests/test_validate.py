@@ -3,8 +3,10 @@ content hash of the cases, and validation.json's contract on a tiny bed (a 16 x 
 DEM grain sizes of 2-2.5 mm, about 50-100 grains, and the SPH at 2 mm spacing; seconds, plus the
 SPH's first compilation)."""
 
+import importlib.util
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -118,6 +120,25 @@ def test_validation_json_contract_on_a_tiny_bed(tmp_path, monkeypatch):
     again = validation.validate(TINY_PRESET, tmp_path, log=lambda *a: None)
     assert all(c["reused"] for c in again["cases"]) and not any(c["reused"] for c in result["cases"])
     assert json.loads((tmp_path / "validation.json").read_text())["rows"] == rows
+    # kept in the repository by workflows/validation_docs.py: no path of this machine, the same rows
+    docs = tmp_path / "docs"
+    _workflow("validation_docs").main([str(tmp_path), str(docs)])
+    kept = [p for p in docs.rglob("*") if p.suffix in (".json", ".md", ".csv")]
+    assert kept and not [p.name for p in kept if str(tmp_path) in p.read_text() or "/cases/" in p.read_text()]
+    assert json.loads((docs / "validation.json").read_text())["rows"] == rows
+    for case in result["cases"]:
+        name = Path(case["dir"]).name
+        assert json.loads((docs / "cases" / name / "summary.json").read_text())["n_particles"] > 0
+    assert f"| {finest['runout_m'] * 1e3:.1f} |" in (docs / "README.md").read_text()  # the finest DEM's row
+
+
+def _workflow(name):
+    spec = importlib.util.spec_from_file_location(
+        name, Path(__file__).resolve().parents[1] / "workflows" / f"{name}.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_cli_dry_run_lists_the_cases(tmp_path, capsys):
