@@ -45,3 +45,15 @@ def test_converged_collapse_workflow_smoke(tmp_path):
         assert summary["n_particles_final"] == summary["n_particles"]
         assert "runout_minus_m" in summary and "runout_plus_m" in summary
     assert (tmp_path / "report" / "report.html").is_file()
+
+
+def test_the_second_material_differs_from_the_beads_only_in_rolling_friction(tmp_path):
+    from hybridgran.config.materials import load_materials
+
+    rolling = _load("rolling_resistance")
+    beads = load_materials()
+    variant = load_materials(str(rolling.material_file(tmp_path, 0.02)))
+    assert variant.rolling_friction == 0.02 != beads.rolling_friction
+    differ = {k for k, v in variant.as_dict().items() if beads.as_dict()[k] != v}
+    assert differ == {"rolling_friction", "name", "source"}
+    assert rolling.material_file(tmp_path, beads.rolling_friction) == Path(beads.source)
