@@ -108,7 +108,7 @@ PRESETS = {
 }
 
 
-SCENES = ("one-sided", "two-sided")
+SCENES = tuple(sorted({scene for preset in PRESETS.values() for scene in preset.scenes}))
 
 
 def preset_for(name, scenes=None):
