@@ -88,6 +88,15 @@ _SOURCES = sorted(path for folder in _KERNEL_DIRS for path in folder.glob("*.py"
 _STAMP = "kernel_sources.sha256"
 
 
+def sources_digest(paths):
+    """sha256 over the names and bytes of the source files ``paths`` (those that exist), in order."""
+    digest = hashlib.sha256()
+    for path in paths:
+        if path.is_file():
+            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
 def drop_stale_cache(cache_dirs=tuple(folder / "__pycache__" for folder in _KERNEL_DIRS)):
     """Delete the package's Numba cache files when any kernel source changed since they were made.
 
@@ -95,11 +104,7 @@ def drop_stale_cache(cache_dirs=tuple(folder / "__pycache__" for folder in _KERN
     """
     if os.environ.get("NUMBA_CACHE_DIR"):
         return False  # a relocated cache is the user's to manage
-    digest = hashlib.sha256()
-    for path in _SOURCES:
-        if path.is_file():
-            digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    fingerprint = digest.hexdigest()
+    fingerprint = sources_digest(_SOURCES)
     stamp = cache_dirs[0] / _STAMP
     try:
         if stamp.read_text().strip() == fingerprint:

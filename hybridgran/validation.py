@@ -47,6 +47,7 @@ from hybridgran.dem import collapse
 from hybridgran.errors import InputError, InstabilityError
 from hybridgran.io.files import output_folder, write_json
 from hybridgran.io.runfolder import load_run
+from hybridgran.jit import sources_digest
 from hybridgran.reporting.compare import profile_difference
 
 REFERENCE_RATIO = 25.0  # the paper's channel depth over its bead diameter: 5 mm / 200 um
@@ -133,6 +134,12 @@ def law_forms():
     return tuple(spec.choices) if spec.choices else (str(spec.default),)
 
 
+def solver_digest():
+    """sha256 of the SPH solver's sources (hybridgran/sph and hybridgran/constitutive)."""
+    package = Path(__file__).resolve().parent
+    return sources_digest(sorted([*(package / "sph").rglob("*.py"), *(package / "constitutive").glob("*.py")]))
+
+
 def _digest(data):
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
 
@@ -167,6 +174,8 @@ def build_cases(preset, out_dir, *, law=None, materials=None, nprocs=1, hostfile
 def _case(engine, scene, preset, overrides, tag, mats_values, law_hash, out_dir):
     resolved = collapse.resolve_scene(scene, preset.dem_preset, overrides)
     key = {"engine": engine, "scene": dict(resolved.values), "materials": mats_values, "law": law_hash}
+    if engine == "sph":  # a solver that changed gives another result: the run is not reused
+        key["solver"] = solver_digest()
     digest = _digest(key)
     return {
         "engine": engine,

@@ -53,7 +53,7 @@ def test_law_forms_are_read_from_the_scene_schema(monkeypatch):
     assert [c["overrides"]["law.form"] for c in sph] == ["one", "two"] and len({c["hash"] for c in sph}) == 2
 
 
-def test_case_hash_follows_the_scene_materials_and_law(tmp_path):
+def test_case_hash_follows_the_scene_materials_and_law(tmp_path, monkeypatch):
     base = validation.build_cases(TINY_PRESET, "out")
     assert base == validation.build_cases(TINY_PRESET, "out")
     other = tmp_path / "beads.toml"
@@ -65,6 +65,10 @@ def test_case_hash_follows_the_scene_materials_and_law(tmp_path):
     law.write_text(open(validation.default_law_path()).read() + "\n")
     relaw = validation.build_cases(TINY_PRESET, "out", law=law)
     assert [a["hash"] == b["hash"] for a, b in zip(base, relaw)] == [c["engine"] != "sph" for c in base]
+    # a changed SPH solver (its sources) is another SPH case; the DEM's are kept
+    monkeypatch.setattr(validation, "solver_digest", lambda: "another solver")
+    resolved = validation.build_cases(TINY_PRESET, "out")
+    assert [a["hash"] == b["hash"] for a, b in zip(base, resolved)] == [c["engine"] != "sph" for c in base]
 
 
 @pytest.mark.lammps
