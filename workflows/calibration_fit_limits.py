@@ -1,0 +1,466 @@
+"""What limits the calibrated law's fit error: a flexible bound within eqs 1-6, and the parametric basis against it.
+
+From a calibration folder's ``states.csv`` (``hybridgran calibrate``), for each model the relative RMS of the
+stress change (per branch: normal stresses sxx, syy, szz; shear stresses) on three sets:
+
+* fitted: the training states (sigmaN other than the held-out one), predicted by the model fitted to them;
+* cv: the same states, each predicted by the model fitted without its run (leave-one-run-out, the folds of the
+  model selection: neighbouring states of one run are one correlated time series, so random folds would leak);
+* heldout: the states at the held-out sigmaN, by the model fitted to all training states (the test, never
+  used for a choice).
+
+Models (every one predicts A1..A6 per state and the stress by eqs 1-6, P of eqs 4-6 from the predicted
+normal stress as :meth:`hybridgran.constitutive.lawfile.Law.stress` does):
+
+* ``knn``: the bound. A1..A3 (and A4..A6) constant over the k nearest training states of the branch in a
+  feature space, solved by weighted least squares of eqs 1-3 (4-6) over them; features (a) scalar strains
+  |e_n|, |e_s| and bulk density, (b) + log P0 (with A linear in log P0 over the neighbours), (c) + the
+  strain direction e / |e|, (d) + the strain components. k, the strain transform (linear / log) and the
+  feature weights chosen by the CV error only.
+* parametric: the law's basis (:func:`hybridgran.constitutive.lawfile.basis`) and changes to it.
+
+Weights as the calibration's (1 / |sigma0|^2 per state). Writes ``fit_limits.json``, ``fit_limits.md`` (the
+table) and ``within_run.json`` (:func:`within_run`). About 30 min on one core.
+
+    python workflows/calibration_fit_limits.py CALIBRATION_FOLDER --out docs/calibration_fit_limits
+"""
+
+import argparse
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import lsq_linear
+from scipy.spatial import cKDTree
+
+from hybridgran.constitutive.fit import normal_matrix, shear_matrix, strain_config
+from hybridgran.constitutive.lawfile import basis, stress_from_coefficients
+from hybridgran.dem.shearcell import STRAIN_COLUMNS, STRESS_COLUMNS
+from hybridgran.io.files import read_csv
+
+BRANCHES = ("loading", "unloading")
+ERRORS = tuple(f"{b}.{g}" for b in BRANCHES for g in ("normal", "shear"))
+NON_NEGATIVE = (0, 1, 3)  # A1, A2, A4 as in hybridgran.constitutive.fit
+RIDGE = 1e-8
+
+
+def load_states(folder):
+    """The states table as arrays: strain, stress change, sigma0 (n, 6), rho, P0, branch, path, case, heldout."""
+    s = read_csv(Path(folder) / "states.csv")
+    st = {
+        "strain": np.column_stack([s[c] for c in STRAIN_COLUMNS]),
+        "stress": np.column_stack([s[c] for c in STRESS_COLUMNS]),
+        "sigma0": np.column_stack([s["s0" + c[1:]] for c in STRESS_COLUMNS]),
+        "rho": s["bulk_density_kgm3"],
+        "branch": s["branch"],
+        "path": s["path"],
+        "case": s["case"],
+        "sigma_n": s["normal_stress_Pa"],
+        "heldout": np.asarray(s["heldout"]) == "True",
+    }
+    st["p0"] = np.linalg.norm(st["sigma0"][:, :3], axis=1)
+    st["p"] = np.linalg.norm(st["stress"][:, :3] + st["sigma0"][:, :3], axis=1)  # P of eqs 4-6, DEM's
+    st["weight"] = 1.0 / st["p0"] ** 2
+    return st
+
+
+def take(st, sel):
+    return {k: v[sel] for k, v in st.items()}
+
+
+def errors(st, a):
+    """Relative RMS of eqs 1-6 with A's a (n, 6) against the DEM's stress change, per branch and group."""
+    return stress_errors(st, stress_from_coefficients(a, st["strain"], st["sigma0"]))
+
+
+def stress_errors(st, pred):
+    """Relative RMS of predicted stress changes (n, 6) against the DEM's, per branch and group."""
+    out = {}
+    for b in BRANCHES:
+        sel = st["branch"] == b
+        for g, cols in (("normal", slice(0, 3)), ("shear", slice(3, 6))):
+            t = st["stress"][sel, cols]
+            out[f"{b}.{g}"] = float(np.sqrt(np.mean((pred[sel, cols] - t) ** 2)) / np.sqrt(np.mean(t**2)))
+    return out
+
+
+def group_rows(st, group):
+    """Per state the 3x3 matrix and target of one group: eqs 1-3 (Pa), or eqs 4-6 with P from the DEM (Pa)."""
+    if group == 0:
+        return normal_matrix(st["strain"]), st["stress"][:, :3]
+    return shear_matrix(st["strain"]) * st["p"][:, None, None], st["stress"][:, 3:]
+
+
+# --- the bound: A's locally constant over the nearest states -----------------------------------------------
+
+
+def knn_features(st, ref, variant, transform, w_dir):
+    """Feature matrix (n, m) of a variant, standardised by the reference (training) states."""
+
+    def scalar(s):
+        e = np.column_stack([np.linalg.norm(s["strain"][:, :3], axis=1), np.linalg.norm(s["strain"][:, 3:], axis=1)])
+        return np.log(np.maximum(e, 1e-5)) if transform == "log" else e
+
+    def cols(s):
+        f = [scalar(s), s["rho"][:, None]]
+        if variant >= "b":
+            f.append(np.log(s["p0"])[:, None])
+        return np.column_stack(f)
+
+    mu, sd = cols(ref).mean(0), cols(ref).std(0)
+    z = (cols(st) - mu) / np.where(sd > 0, sd, 1.0)
+    if variant >= "c":
+        norm = np.linalg.norm(st["strain"], axis=1, keepdims=True)
+        z = np.column_stack([z, w_dir * st["strain"] / np.where(norm > 0, norm, 1.0)])
+    if variant >= "d":
+        scale = np.sqrt(np.mean(np.sum(ref["strain"] ** 2, axis=1)))
+        z = np.column_stack([z, w_dir * st["strain"] / scale])
+    return z
+
+
+def knn_coefficients(train, query, variant, k, transform, w_dir, level, secant=True):
+    """A1..A6 (n, 6) of the query states, from the k nearest training states of the same branch (weighted least
+    squares of eqs 1-3, 4-6 over them) with each group's three A's constant over the neighbours, or (secant) the
+    law's F_k = A_k e constant (e = |e_n| for A1, A2, |e_s| for A3..A6: the secant moduli of a saturating
+    stress fall as 1 / e); A1..A3 scale as (P0 / 1 Pa)^level between states (level 0: A's of strain and
+    density only, as the paper's)."""
+    out = np.zeros((len(query["rho"]), 6))
+    for b in BRANCHES:
+        tr, q = train["branch"] == b, query["branch"] == b
+        if not q.any():
+            continue
+        t, qq = take(train, tr), take(query, q)
+        zt = knn_features(t, t, variant, transform, w_dir)
+        _, idx = cKDTree(zt).query(knn_features(qq, t, variant, transform, w_dir), k=min(k, len(t["rho"])))
+        idx = idx.reshape(q.sum(), -1)
+        for g in (0, 1):
+            mat, rhs = group_rows(t, g)
+            col_scale, q_scale = np.ones((len(t["rho"]), 3)), np.ones((q.sum(), 3))
+            if g == 0:
+                col_scale *= (t["p0"] ** level)[:, None]
+                q_scale *= (qq["p0"] ** level)[:, None]
+            if secant:
+                col_scale /= np.maximum(secant_strains(t, g), 1e-12)
+                q_scale /= np.maximum(secant_strains(qq, g), 1e-12)
+            m = (mat * col_scale[:, None, :])[idx].reshape(q.sum(), -1, 3)  # (nq, 3k, 3)
+            r = rhs[idx].reshape(q.sum(), -1)
+            w = np.repeat(t["weight"][idx], 3, axis=1)
+            gram = np.einsum("qri,qr,qrj->qij", m, w, m)
+            lam = 1e-9 * np.einsum("qii->q", gram)[:, None, None] + 1e-300
+            coef = np.linalg.solve(gram + lam * np.eye(3), np.einsum("qri,qr,qr->qi", m, w, r)[..., None])[..., 0]
+            out[np.nonzero(q)[0], 3 * g : 3 * g + 3] = coef * q_scale
+    return out
+
+
+def secant_strains(st, group):
+    """The scalar strain of each of a group's three A's (n, 3): e_n, e_n, e_s for A1..A3, e_s for A4..A6."""
+    e_n = np.linalg.norm(st["strain"][:, :3], axis=1)
+    e_s = np.linalg.norm(st["strain"][:, 3:], axis=1)
+    return np.column_stack([e_n, e_n, e_s] if group == 0 else [e_s, e_s, e_s])
+
+
+def direct_stress(train, query, variant, k, transform, w_dir, level):
+    """Outside eqs 1-6, for comparison: the stress change / P0^level of each query state by local-linear
+    regression in the features over its k nearest training states of the same branch (any smooth function
+    of the variables, no eqs 1-6 structure)."""
+    out = np.zeros((len(query["rho"]), 6))
+    for b in BRANCHES:
+        tr, q = train["branch"] == b, query["branch"] == b
+        if not q.any():
+            continue
+        t, qq = take(train, tr), take(query, q)
+        zt = knn_features(t, t, variant, transform, w_dir)
+        zq = knn_features(qq, t, variant, transform, w_dir)
+        _, idx = cKDTree(zt).query(zq, k=min(k, len(t["rho"])))
+        idx = idx.reshape(q.sum(), -1)
+        x = np.concatenate([np.ones(idx.shape + (1,)), zt[idx] - zq[:, None, :]], axis=-1)  # (nq, k, 1 + m)
+        y = (t["stress"] / (t["p0"] ** level)[:, None])[idx]
+        w = t["weight"][idx]
+        gram = np.einsum("qri,qr,qrj->qij", x, w, x)
+        # a small ridge on the slopes only: neighbours of one run span few directions of feature space
+        lam = 1e-3 * np.einsum("qii->q", gram)[:, None, None] / x.shape[-1] * np.diag([0.0] + [1.0] * (x.shape[-1] - 1))
+        beta = np.linalg.solve(gram + lam + 1e-300 * np.eye(x.shape[-1]), np.einsum("qri,qr,qrc->qic", x, w, y))
+        out[np.nonzero(q)[0]] = beta[:, 0, :] * (qq["p0"] ** level)[:, None]
+    return out
+
+
+def direct_study(train, test, variant):
+    """The direct regression of one feature variant, hyperparameters by the mean CV error."""
+    best = None
+    grid = itertools.product((8, 16, 32, 64), ("linear", "log"), (0.5, 2.0) if variant >= "c" else (1.0,), (0.0, 1.0))
+    for k, transform, w_dir, level in grid:
+        cv = np.zeros_like(train["stress"])
+        for case in sorted(set(train["case"].tolist())):
+            out = train["case"] == case
+            cv[out] = direct_stress(take(train, ~out), take(train, out), variant, k, transform, w_dir, level)
+        res = {
+            "fitted": stress_errors(train, direct_stress(train, train, variant, k, transform, w_dir, level)),
+            "cv": stress_errors(train, cv),
+            "heldout": stress_errors(test, direct_stress(train, test, variant, k, transform, w_dir, level)),
+        }
+        score = float(np.mean(list(res["cv"].values())))
+        if best is None or score < best[0]:
+            best = (score, {"k": k, "strain": transform, "w_dir": w_dir, "P0 exponent": level}, res)
+    return {"choice": best[1], **best[2]}
+
+
+# --- parametric: linear in coefficients, A_k = Phi_k(state) @ c_k ------------------------------------------
+
+
+def phi_law(cfg, n_density=2, strain_form="exp", n_scales=5, p0_nodes=None):
+    """Basis functions Phi_k(st) (n, nb) of A_k, k = 0..5, for a variant of the law's basis."""
+
+    def hats(x, nodes):
+        """Piecewise-linear hat functions on nodes (clipped outside): (n, len(nodes))."""
+        x = np.clip(x, nodes[0], nodes[-1])
+        return np.column_stack([np.interp(x, nodes, np.eye(len(nodes))[i]) for i in range(len(nodes))])
+
+    def strain_part(e, span):
+        if strain_form == "exp":
+            scales = np.geomspace(span[0] / 2, span[1], n_scales)
+            return basis(e, np.zeros_like(e), scales, -1.0, 1.0)[..., 0] * 2.0  # density weight 1
+        # F = sum c_i h_i(log e), linear in e below the first node: A = F / e
+        nodes = np.linspace(np.log(span[0] / 2), np.log(span[1]), n_scales)
+        le = np.log(np.maximum(e, 1e-300))
+        f = hats(le, nodes)
+        f[:, 0] = np.where(le < nodes[0], np.exp(le - nodes[0]), f[:, 0])
+        return f / np.where(e > 0, e, np.exp(nodes[0]))[:, None]
+
+    def density_part(rho):
+        lo, hi = cfg["rho_range"]
+        return hats(rho, np.linspace(lo, hi, n_density))
+
+    def phi(st):
+        e_n = np.linalg.norm(st["strain"][:, :3], axis=1)
+        e_s = np.linalg.norm(st["strain"][:, 3:], axis=1)
+        d = density_part(st["rho"])
+        if p0_nodes is not None:
+            pp = hats(np.log(st["p0"]), np.log(p0_nodes))
+            d = (d[:, :, None] * pp[:, None, :]).reshape(len(d), -1)
+        out = []
+        for k in range(6):
+            s = strain_part(e_n, cfg["normal"]) if k < 2 else strain_part(e_s, cfg["shear"])
+            out.append((s[:, :, None] * d[:, None, :]).reshape(len(s), -1))
+        return out
+
+    return phi
+
+
+def parametric_fit(st, phi, exponent=None, p_ref=None, non_negative=True, weighted=True):
+    """Coefficients c_k per branch by bounded weighted least squares, as hybridgran.constitutive.fit.fit_group."""
+    fits = {}
+    for b in BRANCHES:
+        t = take(st, st["branch"] == b)
+        ph = phi(t)
+        level = np.ones(len(t["rho"])) if exponent is None else (t["p0"] / p_ref) ** exponent
+        coefs = []
+        for g in (0, 1):
+            mat, rhs = group_rows(t, g)
+            if g == 0:
+                mat = mat * level[:, None, None]
+            blocks = [mat[:, :, k : k + 1] * ph[3 * g + k][:, None, :] for k in range(3)]
+            design = np.concatenate(blocks, axis=2).reshape(3 * len(t["rho"]), -1)
+            w = np.repeat(np.sqrt(t["weight"] if weighted else np.ones(len(t["rho"]))), 3)
+            a, bb = design * w[:, None], rhs.reshape(-1) * w
+            scale = np.linalg.norm(a, axis=0)
+            scale[scale == 0] = 1.0
+            a_s = a / scale
+            lam = np.sqrt(RIDGE * np.trace(a_s.T @ a_s))
+            ratio = np.abs(rhs) / (t["p"][:, None] if g == 1 else 1.0)
+            bound = 2.0 * float(np.max(ratio[np.isfinite(ratio)]))
+            lower = np.concatenate(
+                [
+                    np.full(
+                        ph[3 * g + k].shape[1],
+                        0.0 if non_negative and b == "loading" and 3 * g + k in NON_NEGATIVE else -bound,
+                    )
+                    for k in range(3)
+                ]
+            )
+            upper = np.full(design.shape[1], bound)
+            c = (
+                lsq_linear(
+                    np.vstack([a_s, lam * np.eye(a_s.shape[1])]),
+                    np.concatenate([bb, np.zeros(a_s.shape[1])]),
+                    bounds=(lower * scale, upper * scale),
+                    method="bvls",
+                ).x
+                / scale
+            )
+            sizes = np.cumsum([0] + [ph[3 * g + k].shape[1] for k in range(3)])
+            coefs += [c[sizes[k] : sizes[k + 1]] for k in range(3)]
+        fits[b] = coefs
+    return {"phi": phi, "coefs": fits, "exponent": exponent, "p_ref": p_ref}
+
+
+def parametric_coefficients(model, st):
+    out = np.zeros((len(st["rho"]), 6))
+    for b in BRANCHES:
+        sel = st["branch"] == b
+        t = take(st, sel)
+        ph = model["phi"](t)
+        a = np.column_stack([ph[k] @ model["coefs"][b][k] for k in range(6)])
+        if model["exponent"] is not None:
+            a[:, :3] *= ((t["p0"] / model["p_ref"]) ** model["exponent"])[:, None]
+        out[sel] = a
+    return out
+
+
+# --- the three errors of a model --------------------------------------------------------------------------
+
+
+def three_errors(train, test, fit, predict):
+    """fitted, leave-one-run-out cv and held-out errors of a model given fit(states) and predict(model, states)."""
+    model = fit(train)
+    cv_a = np.zeros((len(train["rho"]), 6))
+    for case in sorted(set(train["case"].tolist())):
+        out = train["case"] == case
+        cv_a[out] = predict(fit(take(train, ~out)), take(train, out))
+    return {
+        "fitted": errors(train, predict(model, train)),
+        "cv": errors(train, cv_a),
+        "heldout": errors(test, predict(model, test)),
+    }
+
+
+def within_run(train, k=4):
+    """Each training state from the k nearest other states of its own run (features e_n, e_s): through eqs 1-6
+    (F = A e constant over them) and directly (local-linear stress). Not a predictive model (it knows the
+    run); it measures how smooth the A's that eqs 1-6 need are along one trajectory, against the stress."""
+    a = np.zeros((len(train["rho"]), 6))
+    direct = np.zeros_like(train["stress"])
+    for case in sorted(set(train["case"].tolist())):
+        rows = np.nonzero(train["case"] == case)[0]
+        for j, i in enumerate(rows):
+            others, me = take(train, np.delete(rows, j)), take(train, np.array([i]))
+            a[i] = knn_coefficients(others, me, "a", k, "linear", 1.0, 0.0, True)[0]
+            direct[i] = direct_stress(others, me, "a", k, "linear", 1.0, 0.0)[0]
+    return {"eqs 1-6": errors(train, a), "direct": stress_errors(train, direct), "k": k}
+
+
+def knn_study(train, test, variant):
+    """The bound of one feature variant: hyperparameters by the mean CV error of the four groups."""
+    grid = itertools.product(
+        (4, 8, 16, 32, 64, 128), ("linear", "log"), (0.5, 2.0) if variant >= "c" else (1.0,), (0.0, 1.0), (False, True)
+    )
+    best = None
+    for k, transform, w_dir, level, secant in grid:
+
+        def predict(model, st, k=k, transform=transform, w_dir=w_dir, level=level, secant=secant):
+            return knn_coefficients(model, st, variant, k, transform, w_dir, level, secant)
+
+        res = three_errors(train, test, lambda st: st, predict)
+        score = float(np.mean(list(res["cv"].values())))
+        if best is None or score < best[0]:
+            choice = {"k": k, "strain": transform, "w_dir": w_dir, "P0 exponent": level, "F = A e local": secant}
+            best = (score, choice, res)
+    return {"choice": best[1], **best[2]}
+
+
+def parametric_study(train, test, variant):
+    """One parametric variant; a stress-level exponent (if any) chosen by the CV error of loading normal."""
+    p_ref = float(np.exp(np.mean(np.log(train["p0"]))))
+    exponents = variant.get("exponents", (None,))
+    best = None
+    for n in exponents:
+        phi_kw = {k: variant[k] for k in ("n_density", "strain_form", "n_scales") if k in variant}
+        if variant.get("p0_surface"):
+            phi_kw["p0_nodes"] = [float(np.min(train["p0"])), float(np.max(train["p0"]))]
+
+        def fit(st, n=n, phi_kw=phi_kw):
+            c = strain_config(st["strain"], st["rho"])
+            return parametric_fit(
+                st,
+                phi_law(c, **phi_kw),
+                n,
+                p_ref,
+                non_negative=variant.get("non_negative", True),
+                weighted=variant.get("weighted", True),
+            )
+
+        res = three_errors(train, test, fit, parametric_coefficients)
+        score = res["cv"]["loading.normal"]
+        if best is None or score < best[0]:
+            best = (score, n, res)
+    return {"choice": {"exponent": best[1]}, **best[2]}
+
+
+PARAMETRIC = {
+    "law as fitted (5 exp scales x 2 density, A1,A2,A4 >= 0)": {},
+    "+ stress level (P0/Pref)^n, n by CV": {"exponents": tuple(np.round(np.arange(0.0, 1.51, 0.125), 3))},
+    "no non-negativity": {"non_negative": False},
+    "no non-negativity + stress level": {
+        "non_negative": False,
+        "exponents": tuple(np.round(np.arange(0.0, 1.51, 0.125), 3)),
+    },
+    "4 density nodes": {"n_density": 4},
+    "8 strain scales": {"n_scales": 8},
+    "log-strain hat basis (8 nodes)": {"strain_form": "log", "n_scales": 8},
+    "P0 as surface variable (log P0 hats)": {"p0_surface": True},
+    "P0 surface + no non-negativity": {"p0_surface": True, "non_negative": False},
+    "unweighted": {"weighted": False},
+    "no non-negativity + stress level + 4 density nodes + 8 scales": {
+        "non_negative": False,
+        "n_density": 4,
+        "n_scales": 8,
+        "exponents": tuple(np.round(np.arange(0.0, 1.51, 0.125), 3)),
+    },
+}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("calibration", type=Path, help="a calibration folder (with states.csv)")
+    parser.add_argument("--out", type=Path, default=Path("fit_limits"))
+    parser.add_argument("--only", choices=("knn", "parametric", "direct"), default=None)
+    args = parser.parse_args(argv)
+    st = load_states(args.calibration)
+    moved = np.linalg.norm(st["strain"], axis=1) > 0  # state 0 of a path: the reference, not fitted
+    train, test = take(st, ~st["heldout"] & moved), take(st, st["heldout"])
+    rows = {}
+    if args.only in (None, "knn"):
+        runs = {k: within_run(train, k) for k in (2, 4)}
+        (args.out / "within_run.json").parent.mkdir(parents=True, exist_ok=True)
+        (args.out / "within_run.json").write_text(json.dumps(runs, indent=1))
+        print("within run", json.dumps(runs), flush=True)
+        for v, what in (
+            ("a", "e_n, e_s, rho"),
+            ("b", "+ P0"),
+            ("c", "+ strain direction"),
+            ("d", "+ strain components"),
+        ):
+            rows[f"bound ({v}) {what}"] = knn_study(train, test, v)
+            print(v, json.dumps(rows[f"bound ({v}) {what}"]["heldout"]), flush=True)
+    if args.only in (None, "direct"):
+        for v, what in (
+            ("a", "e_n, e_s, rho"),
+            ("b", "+ P0"),
+            ("c", "+ strain direction"),
+            ("d", "+ strain components"),
+        ):
+            rows[f"direct, no eqs 1-6 ({v}) {what}"] = direct_study(train, test, v)
+            print(v, json.dumps(rows[f"direct, no eqs 1-6 ({v}) {what}"]["heldout"]), flush=True)
+    if args.only in (None, "parametric"):
+        for name, variant in PARAMETRIC.items():
+            rows[name] = parametric_study(train, test, variant)
+            print(name, json.dumps(rows[name]["heldout"]), flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "fit_limits.json").write_text(json.dumps(rows, indent=1))
+    (args.out / "fit_limits.md").write_text(table(rows))
+    print(table(rows))
+
+
+def table(rows):
+    head = "| model | choice | " + " | ".join(f"{e} fit / CV / held-out" for e in ERRORS) + " |\n"
+    head += "|---|---|" + "---|" * len(ERRORS) + "\n"
+    body = ""
+    for name, r in rows.items():
+        cells = [" / ".join(f"{r[s][e]:.2f}" for s in ("fitted", "cv", "heldout")) for e in ERRORS]
+        choice = ", ".join(f"{k} {v}" for k, v in r["choice"].items())
+        body += f"| {name} | {choice} | " + " | ".join(cells) + " |\n"
+    return head + body
+
+
+if __name__ == "__main__":
+    main()
