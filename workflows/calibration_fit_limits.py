@@ -19,8 +19,12 @@ normal stress as :meth:`hybridgran.constitutive.lawfile.Law.stress` does):
   feature weights chosen by the CV error only.
 * parametric: the law's basis (:func:`hybridgran.constitutive.lawfile.basis`) and changes to it.
 
-Weights as the calibration's (1 / |sigma0|^2 per state). Writes ``fit_limits.json``, ``fit_limits.md`` (the
-table) and ``within_run.json`` (:func:`within_run`). About 30 min on one core.
+Also outside eqs 1-6, for what a law would need: ``direct`` (the stress change itself, local-linear in the
+features) and ``extended`` (eqs 1-3 plus terms they lack, :func:`extended_normal_rows`).
+
+Weights as the calibration's (1 / |sigma0|^2 per state). Writes per part ``knn.json``, ``direct.json``,
+``extended.json``, ``parametric.json``, ``within_run.json`` (:func:`within_run`) and ``fit_limits.md`` (the
+table of the parts written). About 30 min on one core; ``--only PART`` runs one part.
 
     python workflows/calibration_fit_limits.py CALIBRATION_FOLDER --out docs/calibration_fit_limits
 """
@@ -90,6 +94,23 @@ def group_rows(st, group):
     if group == 0:
         return normal_matrix(st["strain"]), st["stress"][:, :3]
     return shear_matrix(st["strain"]) * st["p"][:, None, None], st["stress"][:, 3:]
+
+
+def extended_normal_rows(st, extra):
+    """Eqs 1-3's matrix (n, 3, 3 + len(extra)) with terms outside them appended, each with its own coefficient:
+    "dev": |dev eps| on each normal stress (a pressure from distortion, as dilatancy needs), "sq": (eps eps)_ii
+    (the second-order term of an isotropic tensor function, sigma = f0 I + f1 eps + f2 eps^2)."""
+    mat, _ = group_rows(st, 0)
+    exx, eyy, ezz, gxy, gyz, gzx = st["strain"].T
+    eps = np.stack([np.stack([exx, gxy / 2, gzx / 2], -1), np.stack([gxy / 2, eyy, gyz / 2], -1)], 1)
+    eps = np.concatenate([eps, np.stack([gzx / 2, gyz / 2, ezz], -1)[:, None, :]], axis=1)
+    cols = [mat]
+    if "dev" in extra:
+        dev = eps - np.einsum("nii->n", eps)[:, None, None] / 3 * np.eye(3)
+        cols.append(np.repeat(np.linalg.norm(dev, axis=(1, 2))[:, None, None], 3, axis=1))
+    if "sq" in extra:
+        cols.append(np.einsum("nij,nji->ni", eps, eps)[:, :, None])
+    return np.concatenate(cols, axis=2)
 
 
 # --- the bound: A's locally constant over the nearest states -----------------------------------------------
@@ -339,6 +360,55 @@ def within_run(train, k=4):
     return {"eqs 1-6": errors(train, a), "direct": stress_errors(train, direct), "k": k}
 
 
+def extended_normal(train, query, variant, k, extra):
+    """Normal stress changes (n, 3) by eqs 1-3 plus the ``extra`` terms (:func:`extended_normal_rows`), their
+    coefficients constant over the k nearest training states of the branch, A's scaling as P0 (strain features
+    linear, direction weight 2: the choices of bound (c), (d))."""
+    out = np.zeros((len(query["rho"]), 3))
+    for b in BRANCHES:
+        tr, q = train["branch"] == b, query["branch"] == b
+        if not q.any():
+            continue
+        t, qq = take(train, tr), take(query, q)
+        zt = knn_features(t, t, variant, "linear", 2.0)
+        _, idx = cKDTree(zt).query(knn_features(qq, t, variant, "linear", 2.0), k=min(k, len(t["rho"])))
+        mat = extended_normal_rows(t, extra) * t["p0"][:, None, None]
+        nc = mat.shape[2]
+        m = mat[idx].reshape(q.sum(), -1, nc)
+        r = t["stress"][:, :3][idx].reshape(q.sum(), -1)
+        w = np.repeat(t["weight"][idx], 3, axis=1)
+        gram = np.einsum("qri,qr,qrj->qij", m, w, m)
+        lam = 1e-9 * np.einsum("qii->q", gram)[:, None, None] + 1e-300
+        coef = np.linalg.solve(gram + lam * np.eye(nc), np.einsum("qri,qr,qr->qi", m, w, r)[..., None])[..., 0]
+        out[np.nonzero(q)[0]] = np.einsum("qij,qj->qi", extended_normal_rows(qq, extra), coef) * qq["p0"][:, None]
+    return out
+
+
+def extended_study(train, test, variant, extra):
+    """Outside eqs 1-6: the bound with extra normal-stress terms; k by the mean CV error of the normal stresses."""
+
+    def normal_only(st, pred):
+        full = np.zeros_like(st["stress"])
+        full[:, :3] = pred
+        return {k: v for k, v in stress_errors(st, full).items() if k.endswith("normal")}
+
+    best = None
+    for k in (8, 16, 32, 64):
+        cv = np.zeros((len(train["rho"]), 3))
+        for case in sorted(set(train["case"].tolist())):
+            out = train["case"] == case
+            cv[out] = extended_normal(take(train, ~out), take(train, out), variant, k, extra)
+        res = {
+            "fitted": normal_only(train, extended_normal(train, train, variant, k, extra)),
+            "cv": normal_only(train, cv),
+            "heldout": normal_only(test, extended_normal(train, test, variant, k, extra)),
+        }
+        score = float(np.mean(list(res["cv"].values())))
+        if best is None or score < best[0]:
+            best = (score, {"k": k, "P0 exponent": 1.0}, res)
+    return {"choice": best[1], **best[2]}
+
+
 def knn_study(train, test, variant):
     """The bound of one feature variant: hyperparameters by the mean CV error of the four groups."""
     grid = itertools.product(
@@ -409,54 +479,55 @@ PARAMETRIC = {
 }
 
 
+VARIANTS = (("a", "e_n, e_s, rho"), ("b", "+ P0"), ("c", "+ strain direction"), ("d", "+ strain components"))
+PARTS = ("knn", "direct", "extended", "parametric")
+
+
+def part_rows(part, train, test):
+    """The table rows of one part of the study."""
+    if part == "knn":
+        return {f"bound ({v}) {what}": knn_study(train, test, v) for v, what in VARIANTS}
+    if part == "direct":
+        return {f"direct, no eqs 1-6 ({v}) {what}": direct_study(train, test, v) for v, what in VARIANTS}
+    if part == "extended":
+        return {
+            f"eqs 1-3 + {' + '.join(extra) or 'nothing'} ({v})": extended_study(train, test, v, extra)
+            for extra in ((), ("dev",), ("dev", "sq"))
+            for v in ("a", "c")
+        }
+    return {name: parametric_study(train, test, variant) for name, variant in PARAMETRIC.items()}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("calibration", type=Path, help="a calibration folder (with states.csv)")
     parser.add_argument("--out", type=Path, default=Path("fit_limits"))
-    parser.add_argument("--only", choices=("knn", "parametric", "direct"), default=None)
+    parser.add_argument("--only", choices=PARTS + ("within_run",), default=None)
     args = parser.parse_args(argv)
     st = load_states(args.calibration)
     moved = np.linalg.norm(st["strain"], axis=1) > 0  # state 0 of a path: the reference, not fitted
     train, test = take(st, ~st["heldout"] & moved), take(st, st["heldout"])
-    rows = {}
-    if args.only in (None, "knn"):
-        runs = {k: within_run(train, k) for k in (2, 4)}
-        (args.out / "within_run.json").parent.mkdir(parents=True, exist_ok=True)
-        (args.out / "within_run.json").write_text(json.dumps(runs, indent=1))
-        print("within run", json.dumps(runs), flush=True)
-        for v, what in (
-            ("a", "e_n, e_s, rho"),
-            ("b", "+ P0"),
-            ("c", "+ strain direction"),
-            ("d", "+ strain components"),
-        ):
-            rows[f"bound ({v}) {what}"] = knn_study(train, test, v)
-            print(v, json.dumps(rows[f"bound ({v}) {what}"]["heldout"]), flush=True)
-    if args.only in (None, "direct"):
-        for v, what in (
-            ("a", "e_n, e_s, rho"),
-            ("b", "+ P0"),
-            ("c", "+ strain direction"),
-            ("d", "+ strain components"),
-        ):
-            rows[f"direct, no eqs 1-6 ({v}) {what}"] = direct_study(train, test, v)
-            print(v, json.dumps(rows[f"direct, no eqs 1-6 ({v}) {what}"]["heldout"]), flush=True)
-    if args.only in (None, "parametric"):
-        for name, variant in PARAMETRIC.items():
-            rows[name] = parametric_study(train, test, variant)
-            print(name, json.dumps(rows[name]["heldout"]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "fit_limits.json").write_text(json.dumps(rows, indent=1))
-    (args.out / "fit_limits.md").write_text(table(rows))
-    print(table(rows))
+    if args.only in (None, "within_run"):
+        runs = {k: within_run(train, k) for k in (2, 4)}
+        (args.out / "within_run.json").write_text(json.dumps(runs, indent=1))
+    for part in PARTS if args.only is None else (args.only,) if args.only in PARTS else ():
+        rows = part_rows(part, train, test)
+        (args.out / f"{part}.json").write_text(json.dumps(rows, indent=1))
+        print(table(rows), flush=True)
+    found = [args.out / f"{part}.json" for part in PARTS if (args.out / f"{part}.json").exists()]
+    (args.out / "fit_limits.md").write_text(table({k: v for f in found for k, v in json.loads(f.read_text()).items()}))
 
 
 def table(rows):
+    """Markdown table: per model its choice and fitted / CV / held-out errors of the four groups (- where absent)."""
     head = "| model | choice | " + " | ".join(f"{e} fit / CV / held-out" for e in ERRORS) + " |\n"
     head += "|---|---|" + "---|" * len(ERRORS) + "\n"
     body = ""
     for name, r in rows.items():
-        cells = [" / ".join(f"{r[s][e]:.2f}" for s in ("fitted", "cv", "heldout")) for e in ERRORS]
+        cells = [
+            " / ".join(f"{r[s][e]:.2f}" if e in r[s] else "-" for s in ("fitted", "cv", "heldout")) for e in ERRORS
+        ]
         choice = ", ".join(f"{k} {v}" for k, v in r["choice"].items())
         body += f"| {name} | {choice} | " + " | ".join(cells) + " |\n"
     return head + body
