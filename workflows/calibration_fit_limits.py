@@ -199,8 +199,9 @@ def direct_stress(train, query, variant, k, transform, w_dir, level):
         y = (t["stress"] / (t["p0"] ** level)[:, None])[idx]
         w = t["weight"][idx]
         gram = np.einsum("qri,qr,qrj->qij", x, w, x)
-        # a small ridge on the slopes only: neighbours of one run span few directions of feature space
-        lam = 1e-3 * np.einsum("qii->q", gram)[:, None, None] / x.shape[-1] * np.diag([0.0] + [1.0] * (x.shape[-1] - 1))
+        # a small ridge on the slopes only, each relative to its own column (neighbours of one run span few
+        # directions of feature space)
+        lam = 1e-6 * np.einsum("qii->qi", gram)[:, :, None] * np.eye(x.shape[-1]) * np.r_[0.0, np.ones(x.shape[-1] - 1)]
         beta = np.linalg.solve(gram + lam + 1e-300 * np.eye(x.shape[-1]), np.einsum("qri,qr,qrc->qic", x, w, y))
         out[np.nonzero(q)[0]] = beta[:, 0, :] * (qq["p0"] ** level)[:, None]
     return out
