@@ -23,8 +23,9 @@ Also outside eqs 1-6, for what a law would need: ``direct`` (the stress change i
 features) and ``extended`` (eqs 1-3 plus terms they lack, :func:`extended_normal_rows`).
 
 Weights as the calibration's (1 / |sigma0|^2 per state). Writes per part ``knn.json``, ``direct.json``,
-``extended.json``, ``parametric.json``, ``within_run.json`` (:func:`within_run`) and ``fit_limits.md`` (the
-table of the parts written). About 30 min on one core; ``--only PART`` runs one part.
+``extended.json``, ``parametric.json``, ``within_run.json`` (:func:`within_run`), ``diagnostics.json``
+(:func:`diagnostics`) and ``fit_limits.md`` (the table of the parts written). About 30 min on one free
+core; ``--only PART`` runs one part.
 
     python workflows/calibration_fit_limits.py CALIBRATION_FOLDER --out docs/calibration_fit_limits
 """
@@ -181,10 +182,11 @@ def secant_strains(st, group):
     return np.column_stack([e_n, e_n, e_s] if group == 0 else [e_s, e_s, e_s])
 
 
-def direct_stress(train, query, variant, k, transform, w_dir, level):
+def direct_stress(train, query, variant, k, transform, w_dir, level, ridge=1e-6):
     """Outside eqs 1-6, for comparison: the stress change / P0^level of each query state by local-linear
     regression in the features over its k nearest training states of the same branch (any smooth function
-    of the variables, no eqs 1-6 structure)."""
+    of the variables, no eqs 1-6 structure); the slopes carry a ridge of ``ridge`` times their own column's
+    normal-equation diagonal (neighbours of one run span few directions of feature space)."""
     out = np.zeros((len(query["rho"]), 6))
     for b in BRANCHES:
         tr, q = train["branch"] == b, query["branch"] == b
@@ -199,9 +201,9 @@ def direct_stress(train, query, variant, k, transform, w_dir, level):
         y = (t["stress"] / (t["p0"] ** level)[:, None])[idx]
         w = t["weight"][idx]
         gram = np.einsum("qri,qr,qrj->qij", x, w, x)
-        # a small ridge on the slopes only, each relative to its own column (neighbours of one run span few
-        # directions of feature space)
-        lam = 1e-6 * np.einsum("qii->qi", gram)[:, :, None] * np.eye(x.shape[-1]) * np.r_[0.0, np.ones(x.shape[-1] - 1)]
+        lam = (
+            ridge * np.einsum("qii->qi", gram)[:, :, None] * np.eye(x.shape[-1]) * np.r_[0.0, np.ones(x.shape[-1] - 1)]
+        )
         beta = np.linalg.solve(gram + lam + 1e-300 * np.eye(x.shape[-1]), np.einsum("qri,qr,qrc->qic", x, w, y))
         out[np.nonzero(q)[0]] = beta[:, 0, :] * (qq["p0"] ** level)[:, None]
     return out
@@ -210,20 +212,24 @@ def direct_stress(train, query, variant, k, transform, w_dir, level):
 def direct_study(train, test, variant):
     """The direct regression of one feature variant, hyperparameters by the mean CV error."""
     best = None
-    grid = itertools.product((8, 16, 32, 64), ("linear", "log"), (0.5, 2.0) if variant >= "c" else (1.0,), (0.0, 1.0))
-    for k, transform, w_dir, level in grid:
+    grid = itertools.product(
+        (8, 16, 32, 64), ("linear", "log"), (0.5, 2.0) if variant >= "c" else (1.0,), (0.0, 1.0), (1e-6, 1e-3, 0.1, 1.0)
+    )
+    for k, transform, w_dir, level, ridge in grid:
+        args = (variant, k, transform, w_dir, level, ridge)
         cv = np.zeros_like(train["stress"])
         for case in sorted(set(train["case"].tolist())):
             out = train["case"] == case
-            cv[out] = direct_stress(take(train, ~out), take(train, out), variant, k, transform, w_dir, level)
+            cv[out] = direct_stress(take(train, ~out), take(train, out), *args)
         res = {
-            "fitted": stress_errors(train, direct_stress(train, train, variant, k, transform, w_dir, level)),
+            "fitted": stress_errors(train, direct_stress(train, train, *args)),
             "cv": stress_errors(train, cv),
-            "heldout": stress_errors(test, direct_stress(train, test, variant, k, transform, w_dir, level)),
+            "heldout": stress_errors(test, direct_stress(train, test, *args)),
         }
         score = float(np.mean(list(res["cv"].values())))
         if best is None or score < best[0]:
-            best = (score, {"k": k, "strain": transform, "w_dir": w_dir, "P0 exponent": level}, res)
+            choice = {"k": k, "strain": transform, "w_dir": w_dir, "P0 exponent": level, "slope ridge": ridge}
+            best = (score, choice, res)
     return {"choice": best[1], **best[2]}
 
 
@@ -344,6 +350,35 @@ def three_errors(train, test, fit, predict):
         "cv": errors(train, cv_a),
         "heldout": errors(test, predict(model, test)),
     }
+
+
+def diagnostics(st):
+    """Why eqs 1-3 miss: per path and branch the A1..A3 / P0 that each state alone asks for (10/50/90th
+    percentiles, fraction negative), and per run the late-loading (second half) mean sigma / P0 and final ezz."""
+    from hybridgran.constitutive.fit import solve_states
+
+    a, cond = solve_states(st["strain"], st["stress"], st["sigma0"])
+    moved = np.linalg.norm(st["strain"], axis=1) > 0
+    per_state = {"condition_normal_percentiles_10_50_90": np.percentile(cond[moved, 0], [10, 50, 90]).tolist()}
+    for path in sorted(set(st["path"].tolist())):
+        for b in BRANCHES:
+            sel = moved & (st["path"] == path) & (st["branch"] == b)
+            for k in range(3):
+                x = a[sel, k] / st["p0"][sel]
+                per_state[f"{path}.{b}.A{k + 1}_over_P0"] = {
+                    "percentiles_10_50_90": np.nanpercentile(x, [10, 50, 90]).tolist(),
+                    "fraction_negative": float(np.mean(x < 0)),
+                }
+    runs = {}
+    for case in sorted(set(st["case"].tolist())):
+        sel = np.nonzero((st["case"] == case) & (st["branch"] == "loading") & moved)[0]
+        late = sel[len(sel) // 2 :]
+        ratio = st["stress"][late] / st["p0"][late, None]
+        runs[case] = {
+            "sxx_syy_tzx_over_P0": [float(ratio[:, 0].mean()), float(ratio[:, 1].mean()), float(ratio[:, 5].mean())],
+            "ezz_end": float(st["strain"][sel[-1], 2]),
+        }
+    return {"per_state": per_state, "late_loading": runs}
 
 
 def within_run(train, k=4):
@@ -503,12 +538,14 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("calibration", type=Path, help="a calibration folder (with states.csv)")
     parser.add_argument("--out", type=Path, default=Path("fit_limits"))
-    parser.add_argument("--only", choices=PARTS + ("within_run",), default=None)
+    parser.add_argument("--only", choices=PARTS + ("within_run", "diagnostics"), default=None)
     args = parser.parse_args(argv)
     st = load_states(args.calibration)
     moved = np.linalg.norm(st["strain"], axis=1) > 0  # state 0 of a path: the reference, not fitted
     train, test = take(st, ~st["heldout"] & moved), take(st, st["heldout"])
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.only in (None, "diagnostics"):
+        (args.out / "diagnostics.json").write_text(json.dumps(diagnostics(st), indent=1))
     if args.only in (None, "within_run"):
         runs = {k: within_run(train, k) for k in (2, 4)}
         (args.out / "within_run.json").write_text(json.dumps(runs, indent=1))
