@@ -506,12 +506,6 @@ PARAMETRIC = {
     "P0 as surface variable (log P0 hats)": {"p0_surface": True},
     "P0 surface + no non-negativity": {"p0_surface": True, "non_negative": False},
     "unweighted": {"weighted": False},
-    "no non-negativity + stress level + 4 density nodes + 8 scales": {
-        "non_negative": False,
-        "n_density": 4,
-        "n_scales": 8,
-        "exponents": tuple(np.round(np.arange(0.0, 1.51, 0.125), 3)),
-    },
 }
 
 
