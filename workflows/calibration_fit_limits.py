@@ -12,12 +12,13 @@ stress change (per branch: normal stresses sxx, syy, szz; shear stresses) on thr
 Models (every one predicts A1..A6 per state and the stress by eqs 1-6, P of eqs 4-6 from the predicted
 normal stress as :meth:`hybridgran.constitutive.lawfile.Law.stress` does):
 
-* ``knn``: the bound. A1..A3 (and A4..A6) constant over the k nearest training states of the branch in a
-  feature space, solved by weighted least squares of eqs 1-3 (4-6) over them; features (a) scalar strains
-  |e_n|, |e_s| and bulk density, (b) + log P0 (with A linear in log P0 over the neighbours), (c) + the
-  strain direction e / |e|, (d) + the strain components. k, the strain transform (linear / log) and the
-  feature weights chosen by the CV error only.
-* parametric: the law's basis (:func:`hybridgran.constitutive.lawfile.basis`) and changes to it.
+* ``knn``: the bound. A1..A3 and A4..A6 (or F = A e, the law's secant form) constant over the k nearest
+  training states of the branch in a feature space, solved by weighted least squares of eqs 1-3 (4-6) over
+  them, A1..A3 scaling as P0^n; features (a) scalar strains |e_n|, |e_s| and bulk density, (b) + log P0,
+  (c) + the strain direction e / |e|, (d) + the strain components. k, the strain transform (linear / log),
+  the direction weight, n in {0, 1} and the secant form chosen by the CV error only.
+* ``parametric``: the law's basis (:func:`hybridgran.constitutive.lawfile.basis`) and changes to it
+  (:data:`PARAMETRIC`), a stress-level exponent chosen by the CV error.
 
 Also outside eqs 1-6, for what a law would need: ``direct`` (the stress change itself, local-linear in the
 features) and ``extended`` (eqs 1-3 plus terms they lack, :func:`extended_normal_rows`).
