@@ -148,9 +148,10 @@ def _arrays(states, sel=None):
 
 def _fit_and_test(states, mu_points, cfg, materials, seed):
     """The law fitted on the states not held out, with and without the stress-level extension; the
-    residuals of each on the held-out states, per branch and path. The law kept is the one with the
-    smaller held-out residual of the normal stresses in loading (the extension is kept only if the
-    held-out data ask for it)."""
+    residuals of each on the held-out states, per branch and path. The law kept is the extension's
+    wherever the fitted states span several normal stresses: its exponent is chosen on them (the
+    training residual, 0 among the exponents tried, which is the law without it). The held-out
+    states only test the choice (``stress_level_test`` reports both): they never make it."""
     from hybridgran.constitutive.fit import fit_dilatancy, fit_mu_i
     from hybridgran.constitutive.lawfile import Law
 
@@ -168,8 +169,7 @@ def _fit_and_test(states, mu_points, cfg, materials, seed):
             data["dilatancy"] = dilatancy
         law = Law(data)
         trials[level] = (law, data, _residuals(law, states))
-    key = "heldout.all.loading.normal"
-    level = True in trials and trials[True][2].get(key, np.inf) < trials[False][2].get(key, np.inf)
+    level = True in trials
     law, data, by_path = trials[level]
     for name, groups in data["fit_residuals"].items():
         for group in groups:
