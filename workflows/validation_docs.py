@@ -3,9 +3,9 @@
     hybridgran validate --preset full --np 2 --out runs/validation_full --yes
     python workflows/validation_docs.py runs/validation_full docs/validation
 
-Copies validation.json and validation.html (self-contained: its figures are embedded) and, per case,
-summary.json, packing_maps.png, profiles.png and profiles.csv cut to the comparison's times (the
-profile times of validation.json, every 0.1 s and the last frame), and writes README.md: the
+Copies validation.json and validation.html (self-contained: the profiles and every case's packing
+maps are embedded in it) and, per case, summary.json and profiles.csv cut to the comparison's times
+(the profile times of validation.json, every 0.1 s and the last frame), and writes README.md: the
 reference, every run against it, the targets and the cost ratio, from validation.json alone. Paths
 under the run folder become relative to the docs folder, packaged files read hybridgran/..., so no
 machine's paths are kept. A partial validation (a series still running) is copied as it stands.
@@ -19,7 +19,7 @@ from pathlib import Path
 
 from hybridgran.io.files import provenance_path, write_json
 
-CASE_FILES = ("summary.json", "packing_maps.png", "profiles.png")
+CASE_FILES = ("summary.json",)  # the figures are in validation.html
 KEPT_EVERY_S = 0.1  # besides the profile times and the last frame
 
 
@@ -71,8 +71,8 @@ def readme(v):
         f"# `hybridgran validate --preset {v['preset']}`: the SPH law forms against the DEM",
         "",
         "Written by `workflows/validation_docs.py` from [validation.json](validation.json) (the page:",
-        "[validation.html](validation.html)); the cases' summaries, profiles and packing maps are under",
-        "[cases/](cases/).",
+        "[validation.html](validation.html): profiles and packing maps); each case's summary.json and",
+        "profiles.csv are under [cases/](cases/).",
     ]
     if v["status"] == "partial":
         lines += ["", f"**Partial**: {len(v['pending'])} case(s) still to run: {', '.join(v['pending'])}."]
