@@ -56,17 +56,29 @@ def test_a_stopped_collapse_prints_one_line_and_resumes(tmp_path, sig):
     assert read_json(out / "summary.json")["status"] == "ok"
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_a_signal_during_a_numba_compile_stops_once_the_compile_ends(sig):
-    """A stop that lands in Numba's compiler would be swallowed by a ctypes callback or break the
-    kernel's cache entry: it waits while the compiler lock is held, then stops within a few retries."""
+def _compiler_lock():
     from numba.core.compiler_lock import global_compiler_lock
 
+    return global_compiler_lock
+
+
+def _held():
+    from hybridgran.io.children import hold_stops
+
+    return hold_stops()
+
+
+@pytest.mark.parametrize("holder", [_compiler_lock, _held], ids=["numba compile", "hold_stops"])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_stop_waits_for_a_compile_or_a_held_step_to_end(sig, holder):
+    """A stop that lands in Numba's compiler would be swallowed by a ctypes callback or break the
+    kernel's cache entry; one between making a temporary file and naming it would leave the file
+    behind (atomic_path). It waits while either is under way, then stops within a few retries."""
     from hybridgran.io.children import RETRY_S, Stopped, stop_signals
 
     compiled = False
     with pytest.raises(Stopped) as stopped, stop_signals():
-        with global_compiler_lock:
+        with holder():
             os.kill(os.getpid(), sig)
             time.sleep(10 * RETRY_S)  # the handler runs here, retries, and must not raise
             compiled = True
@@ -190,3 +202,19 @@ def test_a_finished_run_with_figures_prints_no_traceback(tmp_path):
     proc = cli(tmp_path / "run", "--set", "output.figures=true")
     _, err = finish(proc)
     assert "Traceback" not in err and (tmp_path / "run" / "packing_maps.png").is_file()
+
+
+def test_a_stop_wrapped_by_a_c_extension_is_still_a_stop():
+    """Numba's dispatcher can turn a stop raised under it into 'SystemError: ... returned a result with
+    an exception set', the stop its cause: hybridgran still ends as stopped, any other SystemError not."""
+    from hybridgran.cli import _stop_behind
+    from hybridgran.io.children import Stopped
+
+    try:
+        try:
+            raise Stopped(signal.SIGTERM)
+        except Stopped as stop:
+            raise SystemError("returned a result with an exception set") from stop
+    except SystemError as wrapped:
+        assert _stop_behind(wrapped).signum == signal.SIGTERM
+    assert _stop_behind(SystemError("no stop behind it")) is None

@@ -75,8 +75,28 @@ def main(argv=None):
         print(f"hybridgran {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM / SIGHUP as Stopped: engines and temporaries are gone
-        signum = getattr(exc, "signum", signal.SIGINT)
-        kept = RESUMABLE.get(args.command, "")
-        print(f"hybridgran {args.command}: stopped by {signal.Signals(signum).name}{kept}", file=sys.stderr)
-        return 128 + signum
+        return _stopped(args, exc)
+    except SystemError as exc:  # a stop raised inside a Numba dispatcher's C code comes out wrapped
+        stop = _stop_behind(exc)
+        if stop is None:
+            raise
+        return _stopped(args, stop)
     return int(result or 0)
+
+
+def _stop_behind(exc):
+    """The KeyboardInterrupt (or Stopped) that caused ``exc``, if one did."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def _stopped(args, exc):
+    signum = getattr(exc, "signum", signal.SIGINT)
+    kept = RESUMABLE.get(args.command, "")
+    print(f"hybridgran {args.command}: stopped by {signal.Signals(signum).name}{kept}", file=sys.stderr)
+    return 128 + signum

@@ -71,6 +71,20 @@ class Stopped(KeyboardInterrupt):
 RETRY_S = 0.02  # a signal that lands while Numba compiles is delivered again after this
 
 
+_HELD = [0]  # depth of hold_stops blocks in this process
+
+
+@contextmanager
+def hold_stops():
+    """A stop that lands in this block is raised after it: for steps that must not be cut in two (a
+    temporary file made but not yet named, so that no cleanup could find it)."""
+    _HELD[0] += 1
+    try:
+        yield
+    finally:
+        _HELD[0] -= 1
+
+
 def numba_compiling():
     """Whether this thread holds Numba's compiler lock. An exception raised in there is swallowed by
     an llvmlite ctypes callback (the signal is lost) or leaves a kernel's cache entry half made (a
@@ -82,9 +96,9 @@ def numba_compiling():
 @contextmanager
 def stop_signals(signums=(signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
     """While the block runs, ``signums`` raise :class:`Stopped` (in the main thread; elsewhere a no-op),
-    once no Numba compile is under way. SIGINT is taken only where Python's own Ctrl-C handler has it
-    (not where a shell started hybridgran with SIGINT ignored). A forked child (a figure worker, which
-    its pool ends by SIGTERM) dies of the signal as by default."""
+    once no Numba compile and no :func:`hold_stops` block is under way. SIGINT is taken only where
+    Python's own Ctrl-C handler has it (not where a shell started hybridgran with SIGINT ignored). A
+    forked child (a figure worker, which its pool ends by SIGTERM) dies of the signal as by default."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -95,7 +109,7 @@ def stop_signals(signums=(signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
             signal.signal(signum, signal.SIG_DFL)
             os.kill(os.getpid(), signum)
             return
-        if numba_compiling():
+        if _HELD[0] or numba_compiling():
             timer = threading.Timer(RETRY_S, os.kill, (owner, signum))
             timer.daemon = True
             timer.start()

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybridgran.io.children import hold_stops
+
 
 def output_folder(path, what="--out"):
     """``path`` as an output folder, made if missing and checked writable now, before any work: a
@@ -48,14 +50,16 @@ def atomic_path(path):
     (a killed process can leave the temporary: :func:`remove_temporaries`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TEMPORARY_MARK}", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
+    tmp = None
     try:
+        with hold_stops():  # a SIGTERM between making the temporary and naming it would leave it behind
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TEMPORARY_MARK}", suffix=path.suffix, dir=path.parent)
+            os.close(fd)
         yield Path(tmp)
         os.chmod(tmp, 0o644)  # mkstemp creates 0600; outputs are meant to be shared
         os.replace(tmp, path)
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
 
 
