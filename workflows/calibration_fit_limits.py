@@ -142,6 +142,20 @@ def knn_features(st, ref, variant, transform, w_dir):
     return z
 
 
+def branch_neighbours(train, query, variant, k, transform, w_dir):
+    """Per branch with query states: (query mask, training states, query states, their features, the
+    indices (nq, k) of each query state's k nearest training states of that branch)."""
+    for b in BRANCHES:
+        tr, q = train["branch"] == b, query["branch"] == b
+        if not q.any():
+            continue
+        t, qq = take(train, tr), take(query, q)
+        zt = knn_features(t, t, variant, transform, w_dir)
+        zq = knn_features(qq, t, variant, transform, w_dir)
+        _, idx = cKDTree(zt).query(zq, k=min(k, len(t["rho"])))
+        yield q, t, qq, zt, zq, idx.reshape(q.sum(), -1)
+
+
 def knn_coefficients(train, query, variant, k, transform, w_dir, level, secant=True):
     """A1..A6 (n, 6) of the query states, from the k nearest training states of the same branch (weighted least
     squares of eqs 1-3, 4-6 over them) with each group's three A's constant over the neighbours, or (secant) the
@@ -149,14 +163,7 @@ def knn_coefficients(train, query, variant, k, transform, w_dir, level, secant=T
     stress fall as 1 / e); A1..A3 scale as (P0 / 1 Pa)^level between states (level 0: A's of strain and
     density only, as the paper's)."""
     out = np.zeros((len(query["rho"]), 6))
-    for b in BRANCHES:
-        tr, q = train["branch"] == b, query["branch"] == b
-        if not q.any():
-            continue
-        t, qq = take(train, tr), take(query, q)
-        zt = knn_features(t, t, variant, transform, w_dir)
-        _, idx = cKDTree(zt).query(knn_features(qq, t, variant, transform, w_dir), k=min(k, len(t["rho"])))
-        idx = idx.reshape(q.sum(), -1)
+    for q, t, qq, _, _, idx in branch_neighbours(train, query, variant, k, transform, w_dir):
         for g in (0, 1):
             mat, rhs = group_rows(t, g)
             col_scale, q_scale = np.ones((len(t["rho"]), 3)), np.ones((q.sum(), 3))
@@ -189,15 +196,7 @@ def direct_stress(train, query, variant, k, transform, w_dir, level, ridge=1e-6)
     of the variables, no eqs 1-6 structure); the slopes carry a ridge of ``ridge`` times their own column's
     normal-equation diagonal (neighbours of one run span few directions of feature space)."""
     out = np.zeros((len(query["rho"]), 6))
-    for b in BRANCHES:
-        tr, q = train["branch"] == b, query["branch"] == b
-        if not q.any():
-            continue
-        t, qq = take(train, tr), take(query, q)
-        zt = knn_features(t, t, variant, transform, w_dir)
-        zq = knn_features(qq, t, variant, transform, w_dir)
-        _, idx = cKDTree(zt).query(zq, k=min(k, len(t["rho"])))
-        idx = idx.reshape(q.sum(), -1)
+    for q, t, qq, zt, zq, idx in branch_neighbours(train, query, variant, k, transform, w_dir):
         x = np.concatenate([np.ones(idx.shape + (1,)), zt[idx] - zq[:, None, :]], axis=-1)  # (nq, k, 1 + m)
         y = (t["stress"] / (t["p0"] ** level)[:, None])[idx]
         w = t["weight"][idx]
