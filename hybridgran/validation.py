@@ -532,7 +532,7 @@ def validate(
     cases = build_cases(spec, out_dir, law=law, materials=materials, nprocs=nprocs, hostfile=hostfile)
     log(f"{len(cases)} cases ({', '.join(Path(c['dir']).name for c in cases)})")
     finished = [None] * len(cases)
-    setting = {"jobs": int(jobs), "scheduler": None, "materials": materials}
+    setting = {"jobs": int(jobs), "scheduler": None, "materials": materials, "loaded": {}}
 
     def heard(i, result):
         finished[i] = result
@@ -544,22 +544,20 @@ def validate(
     return compare(spec, cases, results, out_dir, **setting)
 
 
-def compare(spec, cases, results, out_dir, *, jobs, scheduler, materials=None):
+def compare(spec, cases, results, out_dir, *, jobs, scheduler, materials=None, loaded=None):
     """validation.json and validation.html of the cases with a result (``results[i]``: run_case's dict, or
-    None while case i has not finished); returns the validation dict."""
+    None while case i has not finished); returns the validation dict. ``loaded``: the runs read so far,
+    by folder, kept between the calls of one validate (each finished case is read once)."""
     from hybridgran.reporting.validation_page import write_page
 
+    loaded = {} if loaded is None else loaded
     done = [(c, res) for c, res in zip(cases, results) if res is not None]
-    runs = [load_run(c["dir"]) if res["summary"].get("status") != "unstable" else None for c, res in done]
+    for c, res in done:
+        if c["dir"] not in loaded:
+            loaded[c["dir"]] = load_run(c["dir"]) if res["summary"].get("status") != "unstable" else None
+    runs = [loaded[c["dir"]] for c, _ in done]
     references, ref_runs = _references(spec, done, runs)
-    rows = [
-        unstable_row(c, res["summary"])
-        if r is None
-        else row(c, r, errors(r, references[c["scene_name"]], ref_runs[c["scene_name"]]))
-        if c["scene_name"] in references
-        else row(c, r, dict.fromkeys(ERROR_KEYS))
-        for (c, res), r in zip(done, runs)
-    ]
+    rows = [_row(c, res, r, references, ref_runs) for (c, res), r in zip(done, runs)]
     first = cases[0]["scene_name"]
     dem_summaries = [r.summary for (c, _), r in zip(done, runs) if c["engine"] == REFERENCE_ENGINE and r is not None]
     pending = [Path(c["dir"]).name for c, res in zip(cases, results) if res is None]
@@ -590,6 +588,16 @@ def compare(spec, cases, results, out_dir, *, jobs, scheduler, materials=None):
     write_json(out_dir / "validation.json", result)
     write_page(out_dir / "validation.html", result, [r for r in runs if r is not None])
     return result
+
+
+def _row(case, res, run, references, ref_runs):
+    """A case's row: its diagnosis where it stopped, no errors while its scene has no DEM run yet."""
+    if run is None:
+        return unstable_row(case, res["summary"])
+    scene = case["scene_name"]
+    if scene not in references:
+        return row(case, run, dict.fromkeys(ERROR_KEYS))
+    return row(case, run, errors(run, references[scene], ref_runs[scene]))
 
 
 def _references(spec, done, runs):
