@@ -301,3 +301,28 @@ def test_plastic_dilatancy_in_constant_volume_shear(law, phi):
     expected = p_start + k_beta * plastic_gamma
     assert intact[0, :3].mean() == pytest.approx(expected, rel=0.02)
     assert (intact[0, :3].mean() - p_start) * (phi - dil["phi_c"]) > 0
+
+
+@pytest.mark.parametrize("form", ["elastoplastic", "mu_i"])
+def test_steady_simple_shear_carries_the_shear_plane_friction(law, form):
+    """Sheared at constant sigma_zz with no lateral strain (the shear cell's path), one quasi-3-D
+    particle's tau_zx / sigma_zz settles at the Coulomb friction the setup gives Jaky's K0:
+    sqrt(3) mu_ss (elastoplastic) or mu_s (mu_i), from the cones sqrt(J2) <= mu sqrt(3) p and mu p."""
+    from hybridgran.config.scene import load_scene
+    from hybridgran.sph.kernels.constitutive import quasi_static_update_3d
+    from hybridgran.sph.state import make_setup, shear_plane_friction
+
+    setup = make_setup(load_scene("one-sided", {"law.form": form}), law)
+    qs = setup.qs._replace(dil_k=0.0)  # no plastic dilatancy (the sigma_zz control still compacts a little)
+    sigma_n, dt, rate = 500.0, 2e-5, 1.0
+    sig = np.array([[setup.k0 * sigma_n, setup.k0 * sigma_n, sigma_n, 0.0, 0.0, 0.0]])
+    sig_int, sig0 = sig.copy(), sig.copy()
+    strain, e_acc, rho, grad = np.zeros((1, 6)), np.zeros(1), np.array([setup.rho0]), np.zeros((1, 9))
+    a1 = float(setup.table[:, 0].mean())
+    for _ in range(round(0.5 / (rate * dt))):
+        grad[0, 2] = rate  # du_x/dz
+        grad[0, 8] = -0.5 * (sigma_n - sig[0, 2]) / (a1 * dt)  # du_z/dz holds sigma_zz at sigma_n
+        quasi_static_update_3d(0, grad, dt, sig, sig_int, sig0, strain, e_acc, rho, law.arrays, qs, setup.table)
+    # tau < sqrt(J2) by the normal deviator the spin keeps up (sigma_xx 3 % below sigma_zz): 1-2 %
+    assert abs(sig[0, 5]) / sig[0, 2] == pytest.approx(shear_plane_friction(qs, law, rho[0]), rel=0.02)
+    assert sig[0, 0] / sig[0, 2] == pytest.approx(1.0, abs=0.04)  # the K0 state's deviator has gone

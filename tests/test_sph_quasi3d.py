@@ -289,9 +289,9 @@ def test_3d_update_equals_plane_strain_update_for_in_plane_motion():
     assert r3[0] == pytest.approx(r2[0], rel=1e-12) and a3[0] == pytest.approx(a2[0], rel=1e-12)
 
 
-def settled(mu_wall, form="elastoplastic"):
+def settled(mu_wall, form="elastoplastic", **overrides):
     run = Run(
-        load_scene("one-sided", {**BED, "law.form": form}),
+        load_scene("one-sided", {**BED, "law.form": form, **overrides}),
         law=law_for(form),
         materials=dataclasses.replace(load_materials(), wall_friction=mu_wall),
         progress=False,
@@ -328,8 +328,9 @@ def test_bed_without_wall_friction_carries_its_weight_and_stays_at_rest(form):
 def test_front_and_back_walls_give_janssen_screening(form):
     """The wall friction acting on the mirrors' push screens the weight as in a silo:
     sigma_zz = rho g lam (1 - exp(-(H - z)/lam)), lam = W / (2 mu_w K), K = sigma_yy/sigma_zz
-    (Janssen 1895; the bed starts in that state, the test checks that the mirrors' friction holds it)."""
-    run = settled(0.5, form)
+    (Janssen 1895; the bed starts in that state, the test checks that the mirrors' friction holds it).
+    The bed is 45 mm deep: the paper form settles at K ~ 0.34, lam ~ 18 mm, and 1.5 lam must lie inside."""
+    run = settled(0.5, form, **{"column.height_m": 0.045})
     sel, z, top = interior(run, margin=2)
     p = run.p
     szz = p.sig_s[: p.nf, 2]

@@ -116,20 +116,19 @@ COLLAPSE = {  # to rest: the embedded law's frictional bed stops by ~1.1 s (docs
 
 @pytest.mark.parametrize("filter_every", [0, 30])
 def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path, filter_every):
-    """The skip's contract at the coarse paper bed: the same deposit within one spacing, much of it
-    asleep at the end (the one-sided column wakes from t = 0, all awake, as the solver starts it).
-    How much sleeps depends on when the bed comes to rest, which the filter and the law move (with the
-    embedded law of 2026-12-20: 49 % without the filter, 70 % with it)."""
+    """The skip's contract at the coarse paper bed: the same deposit within one spacing, and the
+    resting bed asleep. Both runs go on to t_end past rest (stop_at_rest off): how much sleeps when a
+    run stops at rest depends on when the bed reaches it, which the filter and the law move."""
     from hybridgran.sph.run import run_collapse
 
-    settings = {**COLLAPSE, "sph.density_filter_every": filter_every}
+    settings = {**COLLAPSE, "sph.density_filter_every": filter_every, "sph.stop_at_rest": False}
     off = run_collapse(
         load_scene("one-sided", {**settings, "sph.sleep_speed_mps": 0.0}), out_dir=tmp_path / "off", progress=False
     )
     on = run_collapse(
         load_scene("one-sided", {**settings, "sph.sleep_speed_mps": 3e-3}), out_dir=tmp_path / "on", progress=False
     )
-    assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > 0.4 * on["n_particles"]
+    assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > 0.95 * on["n_particles"]
     assert abs(on["runout_m"] - off["runout_m"]) <= 0.004 + 1e-12
     assert abs(on["final_height_m"] - off["final_height_m"]) <= 0.004 + 1e-12
     assert on["at_rest"]

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridgran.config.scene import LAW_FORMS, load_scene
+from hybridgran.config.scene import load_scene
 from hybridgran.io.files import read_json, write_json
-from hybridgran.sph.kernels.constitutive import quasi_static_update_3d, steady_friction
-from hybridgran.sph.state import jaky_k0, make_setup
+from hybridgran.sph.kernels.constitutive import quasi_static_update_3d
+from hybridgran.sph.state import jaky_k0, make_setup, shear_plane_friction
 
 FORMS = ("elastoplastic", "mu_i")  # the paper form's stress is eqs 1-6 themselves: the fit's residuals
 DT_S = 2e-5
@@ -33,8 +33,7 @@ SHEAR_RATE = 1.0  # 1/s: quasi-static for the two forms (mu_i: I ~ 1e-3 at 100 P
 def cell_path(setup, sigma_n, rho, gamma_end):
     """tau_zx/sigma_zz and packing of one particle sheared to ``gamma_end`` at constant sigma_zz."""
     qs, table, law = setup.qs, setup.table, setup.law.arrays
-    mu = qs.mu_s if qs.form == LAW_FORMS.index("mu_i") else steady_friction(setup.law, rho)
-    k0 = jaky_k0(mu)
+    k0 = jaky_k0(shear_plane_friction(qs, setup.law, rho))
     sig_int = np.array([[k0 * sigma_n, k0 * sigma_n, sigma_n, 0.0, 0.0, 0.0]])
     sig, sig0 = sig_int.copy(), sig_int.copy()
     strain, e_acc, density = np.zeros((1, 6)), np.zeros(1), np.array([rho])

@@ -147,7 +147,7 @@ def make_setup(scene, law=None, materials=None):
     bounds = (span[0] - margin, span[1] + margin, -layers * spacing, max(4 * height, height + 0.1))
     geometry = CollapseGeometry.for_box(scene.removed_walls, width, height, spacing)
     mass = rho0 * spacing * spacing * (spacing_y if dim == 3 else 1.0)
-    k0 = jaky_k0(qs.mu_s if qs.form == LAW_FORMS.index("mu_i") else steady_friction(law, rho0))
+    k0 = jaky_k0(shear_plane_friction(qs, law, rho0))
     side_friction = (ph["side_wall_friction"] if dim == 2 else True) and materials.wall_friction > 0
     janssen = scene.depth_m / (2 * materials.wall_friction * k0) if side_friction else math.inf
     w_dp = w3((spacing * spacing * spacing_y) ** (1.0 / 3.0), h) if dim == 3 else w2(spacing, h)
@@ -202,6 +202,17 @@ def form_scalars(form, law, rho0, diameter):
             )
         out.update(diameter=float(diameter), mu_s=float(mu_i["mu_s"]), mu_2=float(mu_i["mu_2"]), i0=float(mu_i["I0"]))
     return out
+
+
+def shear_plane_friction(qs, law, rho):
+    """tan of the friction angle the form's cone carries at bulk density rho: tau/sigma on the plane
+    of a steady simple shear, where the normal stresses have become equal and sqrt(J2) = tau. The
+    cone sqrt(J2) <= mu_m sqrt(3) p of the elastoplastic form (and F4 = tau/P of the paper's, P =
+    sqrt(3) p there) gives sqrt(3) mu_ss; the mu_i cone sqrt(J2) <= mu p gives mu_s. This, not
+    F4 = tau/P itself, is the Coulomb friction of Jaky's K0."""
+    if qs.form == LAW_FORMS.index("mu_i"):
+        return qs.mu_s
+    return math.sqrt(3.0) * steady_friction(law, rho)
 
 
 def jaky_k0(mu):

@@ -12,8 +12,13 @@ One step (symplectic Euler, stress updated with the newest velocity):
   5. accelerations; u += dt a; Coulomb wall impulses; x += dt u.
 
 Time step, recomputed every step:
-  dt = C min( h / (c_max (1 + 0.6 alpha) + |u|_max),  sqrt(h / max(g, |a|_max)) / 4,  h^2 / (8 nu_max) )
+  dt = C min( h / (c_max (1 + 0.6 alpha) + |u|_max),  sqrt(h / max(g, |a|_max)) / 4,  h^2 / (8 nu_max),
+               0.02 / |div u|_max )
 with c = sqrt(max(A1, A4 P) / rho_b) from the law's stiffness (Monaghan 1992; Morris et al. 1997).
+The last bound keeps the explicit continuity update to a few per cent of density per step: the
+stiffness is taken at the step's starting density and climbs steeply with it (a parted particle
+carries none until it is back at its parting density), so a lone particle that lands on the floor
+at the bed's time step compacted 40 % in one step and left at 3 m/s (2-D, 4 mm spacing).
 
 Over 400 lines because the step is one sequence: its kernels must run in the order above (the
 stable velocity-stress coupling), and the blow-up checks read the arrays of that same step.
@@ -39,6 +44,7 @@ from hybridgran.sph.state import RUNAWAY_FACTOR, reorder
 DT_COLLAPSE = 1e-3  # dt below 1e-3 of the first step's: collapsed
 GUARD_DISTANCE = 0.25  # non-penetration guard: closest approach to a wall face, in spacings
 RESORT_EVERY = 10  # neighbour-table builds between cell re-sorts
+DENSITY_CHANGE_PER_STEP = 0.02  # |div u| dt, before the factor C (module docstring)
 CROWDING_FACTOR = 4.0  # a neighbour row this many times the settled bed's: particles clumping
 
 
@@ -254,7 +260,7 @@ class Stepper:
 
     def time_step(self, p):
         s = self.setup
-        c_max, u_max, a_max = step_limits(p.nf, p.c, p.vel, p.acc)
+        c_max, u_max, a_max, div_max = step_limits(p.nf, p.c, p.vel, p.acc, p.grad)
         nu = 0.0
         if s.kin is not None:
             k = self.kernels
@@ -265,6 +271,8 @@ class Stepper:
         dt = min(s.h / (c_max * (1 + 0.6 * s.alpha) + u_max), 0.25 * math.sqrt(s.h / max(s.gravity, a_max)))
         if nu > 0:
             dt = min(dt, 0.125 * s.h * s.h / nu)
+        if div_max > 0:
+            dt = min(dt, DENSITY_CHANGE_PER_STEP / div_max)
         return s.dt_factor * dt
 
     def step(self, p, dt, damping=0.0, gravity=None):

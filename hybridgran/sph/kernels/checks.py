@@ -10,11 +10,14 @@ from hybridgran.jit import JIT
 
 
 @numba.njit(**JIT)
-def step_limits(nf, c, vel, acc):
-    """(max c, max |u|, max |a|) over the granular particles i < nf."""
+def step_limits(nf, c, vel, acc, grad):
+    """(max c, max |u|, max |a|, max |div u|) over the granular particles i < nf; div u is the trace
+    of the last step's velocity gradient (2-D rows dux/dx, dux/dz, duz/dx, duz/dz; 3-D 3 x 3)."""
     c_max = 0.0
     u2 = 0.0
     a2 = 0.0
+    div = 0.0
+    planar = grad.shape[1] == 4
     for i in range(nf):
         c_max = max(c_max, c[i])
         su = 0.0
@@ -24,7 +27,9 @@ def step_limits(nf, c, vel, acc):
             sa += acc[i, k] ** 2
         u2 = max(u2, su)
         a2 = max(a2, sa)
-    return c_max, math.sqrt(u2), math.sqrt(a2)
+        trace = grad[i, 0] + grad[i, 3] if planar else grad[i, 0] + grad[i, 4] + grad[i, 8]
+        div = max(div, abs(trace))
+    return c_max, math.sqrt(u2), math.sqrt(a2), div
 
 
 @numba.njit(**JIT)
