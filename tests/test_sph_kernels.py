@@ -183,13 +183,13 @@ def test_shepard_density_filter():
     nl = NeighbourList(SUPPORT * h, 0.2 * h).build(pos, n)
     rho = np.full(n, 1500.0)
     mass = rho * s * s
-    out = np.empty(n)
-    eq.shepard_density_2d(pos, rho, mass, n, nl.nbr, nl.nnb, h, out)
+    out, summed = np.empty(n), np.empty(n)
+    eq.shepard_density_2d(pos, rho, mass, n, nl.nbr, nl.nnb, h, out, summed)
     np.testing.assert_allclose(out, 1500.0, rtol=1e-12)
     inner = 6 * 12 + 6
     rho[inner] = 600.0
     rho[-1] = 700.0
-    eq.shepard_density_2d(pos, rho, mass, n, nl.nbr, nl.nnb, h, out)
+    eq.shepard_density_2d(pos, rho, mass, n, nl.nbr, nl.nnb, h, out, summed)
     wv = np.array([w2(r, h) for r in np.linalg.norm(pos - pos[inner], axis=1)])
     assert out[inner] == pytest.approx((mass * wv).sum() / (mass / rho * wv).sum(), rel=1e-12)
     assert 1000.0 < out[inner] < 1500.0 and out[-1] == pytest.approx(700.0, rel=1e-12)
@@ -222,3 +222,35 @@ def test_the_one_pass_state_check_agrees_with_the_detailed_scan(dim):
         code, _ = first_bad(*args)
         assert (code == 0) == (case is None), case
         assert all_sound(*args) == (code == 0), case
+
+
+def test_the_density_filter_re_estimates_parted_and_loose_particles_only():
+    """Every ``density_filter_every`` steps a parted particle takes the larger of Shepard's density
+    and the summed density (which reads rho0 inside the settled lattice: the lattice gain), a
+    compressive particle looser than phi_c takes Shepard's, and any other keeps its own."""
+    from hybridgran.config.scene import load_scene
+    from hybridgran.sph.run import Run
+    from hybridgran.sph.state import initial_particles
+
+    scene = load_scene(
+        "one-sided",
+        {"physics.dimension": 2, "column.width_m": 0.03, "column.height_m": 0.03, "sph.spacing_m": 0.002},
+    )
+    run = Run(scene, progress=False)
+    p = run.stepper.neighbours(initial_particles(run.setup), force=True)  # the lattice, all walls
+    rho0 = run.setup.rho0
+    x, z = p.pos[: p.nf, 0], p.pos[: p.nf, 1]
+    inner = np.flatnonzero((np.abs(x - 0.015) < 0.007) & (np.abs(z - 0.015) < 0.007))
+    parted, loose, dense = inner[:3]
+    p.sig_int[parted, :3] = -50.0  # parted: isotropic tension
+    p.rho[parted] = 0.9 * rho0
+    p.rho[loose] = 0.5 * run.setup.qs.rho_particle  # phi 0.5 < phi_c, compressive
+    p.rho[dense] = 1.02 * rho0
+    before = p.rho.copy()
+    run.stepper.filter_density(p)
+    assert p.rho[parted] == pytest.approx(rho0, rel=1e-9)  # summed / gain inside the lattice
+    assert p.sig_int[parted, 0] > -50.0  # its tension moved with the density
+    assert 0.9 * rho0 < p.rho[loose] < rho0  # Shepard: its neighbours' density, itself included
+    assert p.rho[dense] == before[dense]
+    others = np.setdiff1d(np.arange(p.nf), [parted, loose])
+    np.testing.assert_array_equal(p.rho[others], before[others])

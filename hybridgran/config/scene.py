@@ -43,9 +43,10 @@ SPH_FIELDS = {
     "sph.seed": Field(int, 1, lo=0, hi=2**31 - 1, help="seed of the initial disorder"),
     "sph.stop_at_rest": Field(bool, True, help="end the collapse once the deposit is at rest (false: run to t_end_s)"),
     # 30: the example of LIGGGHTS's fix sph/density/corr shepard (after Liu & Liu 2003, Smoothed Particle
-    # Hydrodynamics, p. 449): continuity alone leaves single particles loosened amid a dense deposit
+    # Hydrodynamics, p. 449): continuity alone leaves single particles loosened amid a dense deposit; it
+    # re-estimates the parted and loose particles only (Stepper.filter_density)
     "sph.density_filter_every": Field(
-        int, 30, lo=0, hi=10**6, help="steps between Shepard filters of the bulk density (0: never)"
+        int, 30, lo=0, hi=10**6, help="steps between re-estimates of parted and loose particles' density (0: never)"
     ),
     "sph.sleep_speed_mps": Field(
         float,

@@ -88,9 +88,9 @@ def max_kinetic_viscosity_2d(*, nf, rho, grad, kin):
     return eq2.max_kinetic_viscosity_2d(nf, rho, grad, kin)
 
 
-def shepard_density_2d(*, pos, rho, mass, nf, nbr, nnb, h, depth, out):
+def shepard_density_2d(*, pos, rho, mass, nf, nbr, nnb, h, depth, out, summed):
     """``depth`` is not used in 2-D (the same keywords as the 3-D call)."""
-    eq2.shepard_density_2d(pos, rho, mass, nf, nbr, nnb, h, out)
+    eq2.shepard_density_2d(pos, rho, mass, nf, nbr, nnb, h, out, summed)
 
 
 # ---- quasi-3-D ------------------------------------------------------------------------------------
@@ -172,8 +172,8 @@ def max_kinetic_viscosity_3d(*, nf, rho, grad, kin):
     return eq3.max_kinetic_viscosity_3d(nf, rho, grad, kin)
 
 
-def shepard_density_3d(*, pos, rho, mass, nf, nbr, nnb, h, depth, out):
-    eq3.shepard_density_3d(pos, rho, mass, nf, nbr, nnb, h, depth, out)
+def shepard_density_3d(*, pos, rho, mass, nf, nbr, nnb, h, depth, out, summed):
+    eq3.shepard_density_3d(pos, rho, mass, nf, nbr, nnb, h, depth, out, summed)
 
 
 # ---- sleep -----------------------------------------------------------------------------------------

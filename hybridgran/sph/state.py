@@ -42,6 +42,7 @@ class Setup:
     beta: float
     eps_art: float
     w_dp: float
+    summation_gain: float  # sum_j V0 W_ij over the ideal lattice (lattice_summation_gain), ~1.01
     gravity: float
     mu_wall: float
     depth_drag: float  # channel depth W for the 2-D side-wall drag, 0 = off
@@ -170,6 +171,7 @@ def make_setup(scene, law=None, materials=None):
         beta=sp["artificial_viscosity_beta"],
         eps_art=sp["artificial_stress"],
         w_dp=w_dp,
+        summation_gain=lattice_summation_gain(dim, spacing, spacing_y, h),
         gravity=g,
         mu_wall=materials.wall_friction,
         depth_drag=scene.depth_m if ph["side_wall_friction"] and dim == 2 else 0.0,
@@ -202,6 +204,20 @@ def form_scalars(form, law, rho0, diameter):
             )
         out.update(diameter=float(diameter), mu_s=float(mu_i["mu_s"]), mu_2=float(mu_i["mu_2"]), i0=float(mu_i["I0"]))
     return out
+
+
+def lattice_summation_gain(dim, spacing, spacing_y, h):
+    """sum_j V0 W(|x_i - x_j|) over the bed's infinite lattice (V0 the lattice cell): the summed
+    density sum_j m_j W_ij of a particle inside the settled bed over its density (~1.01 for the
+    Wendland C2 kernel at h = 1.3 spacings), so summed / gain reads rho0 there."""
+    reach = math.ceil(SUPPORT * h / min(spacing, spacing_y))
+    k = np.arange(-reach, reach + 1)
+    if dim == 2:
+        gx, gz = np.meshgrid(k * spacing, k * spacing)
+        return float(sum(w2(r, h) for r in np.hypot(gx, gz).ravel()) * spacing * spacing)
+    gx, gy, gz = np.meshgrid(k * spacing, k * spacing_y, k * spacing)
+    r = np.sqrt(gx**2 + gy**2 + gz**2).ravel()
+    return float(sum(w3(x, h) for x in r) * spacing * spacing * spacing_y)
 
 
 def shear_plane_friction(qs, law, rho):

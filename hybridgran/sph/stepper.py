@@ -460,12 +460,20 @@ class Stepper:
         return np.divide(p.mass, p.rho, out=self._vol)
 
     def filter_density(self, p):
-        """Shepard filter of the awake granular particles' bulk density (``sph.density_filter_every``;
-        a sleeper keeps its density, and may have no row to filter with)."""
+        """Re-estimate the bulk density of the awake parted particles (``sph.density_filter_every``):
+        the larger of the Shepard-filtered density and the summed density over the lattice's gain
+        (:func:`hybridgran.sph.state.lattice_summation_gain`); their tension moves with it. A parted
+        particle carries no stress that would restore its density, so continuity alone leaves one
+        loosened amid the dense deposit (Shepard lifts it to its neighbours') and lets parted
+        particles crowd unresisted (the summation sees the crowd: they carry again). A compressive
+        particle keeps its continuity density, which its stress has answered all along (filtering
+        those too clumped the 2-D paper bed at 0.615 mm: every 30 steps, not at 100, nor unfiltered),
+        save one looser than phi_c: the loose phase, which takes its neighbours' (Shepard's) density.
+        A sleeper keeps its density, and may have no row to filter with."""
         s = self.setup
-        out = np.empty(p.nf)
-        shepard = self.kernels.shepard_density_3d if s.dim == 3 else self.kernels.shepard_density_2d
-        shepard(
+        shepard, summed = np.empty(p.nf), np.empty(p.nf)
+        kernel = self.kernels.shepard_density_3d if s.dim == 3 else self.kernels.shepard_density_2d
+        kernel(
             pos=p.pos,
             rho=p.rho,
             mass=p.mass,
@@ -474,14 +482,19 @@ class Stepper:
             nnb=self.nl.nnb,
             h=s.h,
             depth=s.scene.depth_m,
-            out=out,
+            out=shepard,
+            summed=summed,
         )
         act = self.active(p)
-        rho_old = p.rho[act]
-        p.rho[act] = out[act]
+        is_parted = p.sig_int[act, :3].sum(axis=1) <= 0.0
+        parted = act[is_parted]
+        loose = act[~is_parted & (p.rho[act] < s.qs.phi_critical * s.qs.rho_particle)]
+        rho_old = p.rho[parted]
+        p.rho[parted] = np.maximum(shepard[parted], summed[parted] / s.summation_gain)
+        p.rho[loose] = shepard[loose]
         if s.qs.form != PAPER:
             self.kernels.shift_parted_tension(
-                active=act, sig_int=p.sig_int, rho_old=rho_old, rho=p.rho, table=s.table, qs=s.qs
+                active=parted, sig_int=p.sig_int, rho_old=rho_old, rho=p.rho, table=s.table, qs=s.qs
             )
 
     def check(self, p, step, t, dt, stage="collapse"):

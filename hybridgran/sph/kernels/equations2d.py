@@ -395,10 +395,12 @@ def summation_density_2d(pos, mass, nf, nbr, nnb, h):
 
 
 @numba.njit(**PARALLEL_STRICT)
-def shepard_density_2d(pos, rho, mass, nf, nbr, nnb, h, out):
+def shepard_density_2d(pos, rho, mass, nf, nbr, nnb, h, out, summed):
     """Shepard-filtered bulk density (Colagrossi & Landrini 2003, J. Comput. Phys. 191, 448):
     out_i = sum_j m_j W_ij / sum_j (m_j / rho_j) W_ij over i itself and its neighbours (dummies
-    included). Exact for a uniform state and at a free surface; an isolated particle keeps its own."""
+    included). Exact for a uniform state and at a free surface; an isolated particle keeps its own.
+    summed_i = sum_j m_j W_ij, the numerator: the density the particles' arrangement gives (low where
+    the support is cut, high where particles crowd; the ratio does not see crowding)."""
     w0 = w2(0.0, h)
     inv_h = 1.0 / h
     for i in numba.prange(nf):
@@ -410,3 +412,4 @@ def shepard_density_2d(pos, rho, mass, nf, nbr, nnb, h, out):
             num += mass[j] * wv
             den += mass[j] / rho[j] * wv
         out[i] = num / den
+        summed[i] = num

@@ -498,8 +498,9 @@ def summation_density_3d(pos, mass, nf, nbr, nnb, h, depth):
 
 
 @numba.njit(**PARALLEL_STRICT)
-def shepard_density_3d(pos, rho, mass, nf, nbr, nnb, h, depth, out):
-    """The Shepard-filtered bulk density of :func:`equations2d.shepard_density_2d`, images included."""
+def shepard_density_3d(pos, rho, mass, nf, nbr, nnb, h, depth, out, summed):
+    """The Shepard-filtered bulk density and the summed density of
+    :func:`equations2d.shepard_density_2d`, images included."""
     w0 = w3(0.0, h)
     inv_h = 1.0 / h
     for i in numba.prange(nf):
@@ -515,3 +516,4 @@ def shepard_density_3d(pos, rho, mass, nf, nbr, nnb, h, depth, out):
             num += mass[j] * wv
             den += mass[j] / rho[j] * wv
         out[i] = num / den
+        summed[i] = num
