@@ -17,8 +17,8 @@ Time step, recomputed every step:
 with c = sqrt(max(A1, A4 P) / rho_b) from the law's stiffness (Monaghan 1992; Morris et al. 1997).
 The last bound keeps the explicit continuity update to a few per cent of density per step: the
 stiffness is taken at the step's starting density and climbs steeply with it (a parted particle
-carries none until it is back at its parting density), so a lone particle that lands on the floor
-at the bed's time step compacted 40 % in one step and left at 3 m/s (2-D, 4 mm spacing).
+carries none until it is back at its parting density), so an unresolved landing gives back more
+energy than it took (docs/measurements.md).
 
 Over 400 lines because the step is one sequence: its kernels must run in the order above (the
 stable velocity-stress coupling), and the blow-up checks read the arrays of that same step.
@@ -466,9 +466,9 @@ class Stepper:
         particle carries no stress that would restore its density, so continuity alone leaves one
         loosened amid the dense deposit (Shepard lifts it to its neighbours') and lets parted
         particles crowd unresisted (the summation sees the crowd: they carry again). A compressive
-        particle keeps its continuity density, which its stress has answered all along (filtering
-        those too clumped the 2-D paper bed at 0.615 mm: every 30 steps, not at 100, nor unfiltered),
-        save one looser than phi_c: the loose phase, which takes its neighbours' (Shepard's) density.
+        particle keeps its continuity density, which its stress has answered all along (filtered too,
+        fine beds clumped: docs/measurements.md), save one looser than phi_c: the loose phase, which
+        takes its neighbours' (Shepard's) density.
         A sleeper keeps its density, and may have no row to filter with."""
         s = self.setup
         shepard, summed = np.empty(p.nf), np.empty(p.nf)
