@@ -4,6 +4,8 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
 from hybridgran.io.files import read_csv
 
 WORKFLOWS = Path(__file__).resolve().parents[1] / "workflows"
@@ -54,3 +56,23 @@ def test_paper_scene_targets_smoke(tmp_path):
     assert first["quantity"].startswith("wall time") and first["met"] is False  # 0.03 s is not rest
     assert rows[1]["met"] is True  # the paper's 9,360 particles
     assert (tmp_path / "energy.png").stat().st_size > 1000 and (tmp_path / "targets.md").is_file()
+
+
+def test_spacing_series_summarises_each_spacing_over_its_starts():
+    """by_spacing: the mean and spread over the starts that finished, failed starts left out."""
+    module = workflow("sph_spacing_angle")
+    rows = [
+        {"spacing_m": 2e-3, "status": "ok", "n_particles": 10, "runout_m": 0.10, "final_height_m": 0.05,
+         "angle_of_repose_deg": 30.0},
+        {"spacing_m": 2e-3, "status": "ok", "n_particles": 10, "runout_m": 0.12, "final_height_m": 0.05,
+         "angle_of_repose_deg": 34.0},
+        {"spacing_m": 2e-3, "status": "unstable-diagnosed", "n_particles": None, "runout_m": None,
+         "final_height_m": None, "angle_of_repose_deg": None},
+        {"spacing_m": 1e-3, "status": "failed", "n_particles": None, "runout_m": None, "final_height_m": None,
+         "angle_of_repose_deg": None},
+    ]  # fmt: skip
+    coarse, fine = module.by_spacing(rows)
+    assert coarse["runs"] == 2 and fine["runs"] == 0
+    assert coarse["runout_m"] == pytest.approx(0.11) and coarse["angle_of_repose_deg_spread"] == pytest.approx(4.0)
+    assert fine["angle_of_repose_deg"] is None
+    assert "| 1 | | 0 |" in module.markdown([coarse, fine], 31.3, "elastoplastic", 2)
