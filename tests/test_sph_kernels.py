@@ -224,33 +224,45 @@ def test_the_one_pass_state_check_agrees_with_the_detailed_scan(dim):
         assert all_sound(*args) == (code == 0), case
 
 
-def test_the_density_filter_re_estimates_parted_and_loose_particles_only():
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_density_filter_re_estimates_parted_and_loose_particles_only(dim):
     """Every ``density_filter_every`` steps a parted particle takes the larger of Shepard's density
-    and the summed density (which reads rho0 inside the settled lattice: the lattice gain), a
-    compressive particle looser than phi_c takes Shepard's, and any other keeps its own."""
+    and the summed density (at most rho0: inside the settled lattice, mirrors included in 3-D, it
+    reads rho0), its tension shifted as that volumetric strain would; a compressive particle looser
+    than phi_c takes Shepard's; any other keeps its own."""
     from hybridgran.config.scene import load_scene
+    from hybridgran.sph.kernels.constitutive import moduli_at, parted_mean_stress
+    from hybridgran.sph.kernels.smoothing import w2
     from hybridgran.sph.run import Run
     from hybridgran.sph.state import initial_particles
 
     scene = load_scene(
         "one-sided",
-        {"physics.dimension": 2, "column.width_m": 0.03, "column.height_m": 0.03, "sph.spacing_m": 0.002},
+        {"physics.dimension": dim, "column.width_m": 0.03, "column.height_m": 0.03, "sph.spacing_m": 0.002},
     )
     run = Run(scene, progress=False)
-    p = run.stepper.neighbours(initial_particles(run.setup), force=True)  # the lattice, all walls
-    rho0 = run.setup.rho0
-    x, z = p.pos[: p.nf, 0], p.pos[: p.nf, 1]
+    setup = run.setup
+    p = run.stepper.neighbours(initial_particles(setup), force=True)  # the lattice, all walls
+    rho0 = setup.rho0
+    x, z = p.pos[: p.nf, 0], p.pos[: p.nf, -1]
     inner = np.flatnonzero((np.abs(x - 0.015) < 0.007) & (np.abs(z - 0.015) < 0.007))
-    parted, loose, dense = inner[:3]
+    parted, loose, dense = inner[0], inner[len(inner) // 2], inner[-1]
     p.sig_int[parted, :3] = -50.0  # parted: isotropic tension
     p.rho[parted] = 0.9 * rho0
-    p.rho[loose] = 0.5 * run.setup.qs.rho_particle  # phi 0.5 < phi_c, compressive
+    p.rho[loose] = 0.5 * setup.qs.rho_particle  # phi 0.5 < phi_c, compressive
     p.rho[dense] = 1.02 * rho0
     before = p.rho.copy()
+    if dim == 2:  # Shepard's density of the loose particle, summed over all particles in reach
+        w = np.array([w2(r, setup.h) for r in np.linalg.norm(p.pos - p.pos[loose], axis=1)])
+        shepard_loose = (p.mass * w).sum() / (p.mass / p.rho * w).sum()
     run.stepper.filter_density(p)
-    assert p.rho[parted] == pytest.approx(rho0, rel=1e-9)  # summed / gain inside the lattice
-    assert p.sig_int[parted, 0] > -50.0  # its tension moved with the density
-    assert 0.9 * rho0 < p.rho[loose] < rho0  # Shepard: its neighbours' density, itself included
+    assert p.rho[parted] == pytest.approx(rho0, rel=1e-9)
+    a1, a2, _ = moduli_at(setup.table, setup.qs, min(max(0.9 * rho0, setup.qs.rho_lo), setup.qs.rho_hi))
+    assert p.sig_int[parted, 0] == pytest.approx(parted_mean_stress(-150.0, a1, a2, 0.9 * rho0, rho0), rel=1e-12)
+    if dim == 2:
+        assert p.rho[loose] == pytest.approx(shepard_loose, rel=1e-12)
+    else:
+        assert 0.5 * setup.qs.rho_particle < p.rho[loose] < rho0
     assert p.rho[dense] == before[dense]
     others = np.setdiff1d(np.arange(p.nf), [parted, loose])
     np.testing.assert_array_equal(p.rho[others], before[others])

@@ -117,17 +117,16 @@ COLLAPSE = {  # to rest: the embedded law's frictional bed stops by ~1.1 s (docs
 @pytest.mark.parametrize("filter_every", [0, 30])
 def test_a_collapse_with_sleep_lands_where_it_lands_without(tmp_path, filter_every):
     """The skip's contract at the coarse paper bed: the same deposit within one spacing, and the
-    resting bed asleep. Both runs go on to t_end past rest (stop_at_rest off): how much sleeps when a
-    run stops at rest depends on when the bed reaches it, which the filter and the law move."""
+    resting bed asleep, at the scene's default sleep speed. Both runs go on to t_end past rest
+    (stop_at_rest off): how much sleeps when a run stops at rest depends on when the bed reaches it.
+    A faster sleep speed freezes a creeping front early (docs/measurements.md)."""
     from hybridgran.sph.run import run_collapse
 
     settings = {**COLLAPSE, "sph.density_filter_every": filter_every, "sph.stop_at_rest": False}
     off = run_collapse(
         load_scene("one-sided", {**settings, "sph.sleep_speed_mps": 0.0}), out_dir=tmp_path / "off", progress=False
     )
-    on = run_collapse(
-        load_scene("one-sided", {**settings, "sph.sleep_speed_mps": 3e-3}), out_dir=tmp_path / "on", progress=False
-    )
+    on = run_collapse(load_scene("one-sided", settings), out_dir=tmp_path / "on", progress=False)  # default sleep
     assert off["asleep_at_end"] == 0 and on["asleep_at_end"] > 0.95 * on["n_particles"]
     assert abs(on["runout_m"] - off["runout_m"]) <= 0.004 + 1e-12
     assert abs(on["final_height_m"] - off["final_height_m"]) <= 0.004 + 1e-12

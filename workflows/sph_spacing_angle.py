@@ -9,7 +9,7 @@ atan of :func:`hybridgran.sph.state.shear_plane_friction` at the bed's density: 
 of the material, sheared to steady flow, rests at.
 
     python workflows/sph_spacing_angle.py --out docs/sph_spacing             # 2-D, ~6 min on 2 cores
-    python workflows/sph_spacing_angle.py --out DIR --dimension 3 --spacings 0.00123 0.00087
+    python workflows/sph_spacing_angle.py --out DIR --dimension 3 --starts 1 --spacings 0.00123 0.00087
 """
 
 import argparse
@@ -33,10 +33,10 @@ def cone_angle_deg(form, dimension):
     return math.degrees(math.atan(shear_plane_friction(setup.qs, setup.law, setup.rho0)))
 
 
-def run_series(out, form, dimension, spacings, timeout_s):
+def run_series(out, form, dimension, spacings, timeout_s, starts=3):
     rows = []
     for dx in spacings:
-        for seed in SEEDS:
+        for seed in SEEDS[:starts]:
             settings = {**SETTINGS, "law.form": form, "physics.dimension": dimension, "sph.spacing_m": dx}
             if seed is not None:
                 settings = perturbed(settings, seed)
@@ -100,10 +100,12 @@ def main(argv=None):
     p.add_argument("--form", default="elastoplastic", help="law.form (default elastoplastic)")
     p.add_argument("--dimension", type=int, default=2, choices=(2, 3))
     p.add_argument("--spacings", type=float, nargs="+", default=SPACINGS_M, help="particle spacings, m")
+    p.add_argument("--starts", type=int, default=len(SEEDS), choices=range(1, len(SEEDS) + 1),
+                   help="starts per spacing: the lattice, then perturbed ones (default 3)")  # fmt: skip
     p.add_argument("--timeout", type=float, default=3600, help="per run, s")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = run_series(args.out, args.form, args.dimension, args.spacings, args.timeout)
+    rows = run_series(args.out, args.form, args.dimension, args.spacings, args.timeout, args.starts)
     cone = cone_angle_deg(args.form, args.dimension)
     table = by_spacing(rows)
     stem = f"{args.form}_{args.dimension}d"

@@ -16,7 +16,7 @@ from hybridgran.errors import InputError
 from hybridgran.io.files import atomic_path
 
 FORMAT = "hybridgran-checkpoint"
-VERSION = 3
+VERSION = 4
 _ARRAY = "__array__"  # marks an array's place in the JSON part
 
 

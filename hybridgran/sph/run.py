@@ -138,6 +138,7 @@ class Run:
                 break
         self.stepping_wall += time.perf_counter() - start
         p.vel[:] = 0.0
+        p.grad[:] = 0.0  # the settled bed at rest: no velocity gradient for the first dt
         self.settle_steps, self.settle_time = n, t
         self.p = remove_walls(p, self.scene.removed_walls)
         self.stepper.neighbours(self.p, force=True)

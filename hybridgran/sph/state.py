@@ -42,7 +42,7 @@ class Setup:
     beta: float
     eps_art: float
     w_dp: float
-    summation_gain: float  # sum_j V0 W_ij over the ideal lattice (lattice_summation_gain), ~1.01
+    summation_gain: float  # sum_j V0 W_ij over the ideal lattice (lattice_summation_gain)
     gravity: float
     mu_wall: float
     depth_drag: float  # channel depth W for the 2-D side-wall drag, 0 = off
@@ -208,8 +208,8 @@ def form_scalars(form, law, rho0, diameter):
 
 def lattice_summation_gain(dim, spacing, spacing_y, h):
     """sum_j V0 W(|x_i - x_j|) over the bed's infinite lattice (V0 the lattice cell): the summed
-    density sum_j m_j W_ij of a particle inside the settled bed over its density (~1.01 for the
-    Wendland C2 kernel at h = 1.3 spacings), so summed / gain reads rho0 there."""
+    density sum_j m_j W_ij of a particle inside the settled bed over its density, so summed / gain
+    reads rho0 there (in 3-D the front/back walls' mirror images continue the lattice)."""
     reach = math.ceil(SUPPORT * h / min(spacing, spacing_y))
     k = np.arange(-reach, reach + 1)
     if dim == 2:
@@ -221,14 +221,21 @@ def lattice_summation_gain(dim, spacing, spacing_y, h):
 
 
 def shear_plane_friction(qs, law, rho):
-    """tan of the friction angle the form's cone carries at bulk density rho: tau/sigma on the plane
-    of a steady simple shear, where the normal stresses have become equal and sqrt(J2) = tau. The
-    cone sqrt(J2) <= mu_m sqrt(3) p of the elastoplastic form (and F4 = tau/P of the paper's, P =
-    sqrt(3) p there) gives sqrt(3) mu_ss; the mu_i cone sqrt(J2) <= mu p gives mu_s. This, not
-    F4 = tau/P itself, is the Coulomb friction of Jaky's K0."""
+    """tan of the friction angle the form carries at bulk density rho: tau/sigma_zz on the plane of a
+    steady simple shear, the Coulomb friction of Jaky's K0 (F4 = tau/P itself is not one). The
+    elastoplastic cone sqrt(J2) <= mu_m sqrt(3) p returns the normal stresses to equal, sqrt(J2) =
+    tau: sqrt(3) mu_ss; the mu_i cone sqrt(J2) <= mu p gives mu_s. The paper form keeps its settled
+    normals sigma0 (K0 sigma_zz, K0 sigma_zz, sigma_zz), so P = sigma_zz sqrt(1 + 2 K0^2) there:
+    mu = F4 sqrt(1 + 2 K0^2) with K0 = jaky_k0(mu), solved by fixed-point iteration."""
     if qs.form == LAW_FORMS.index("mu_i"):
         return qs.mu_s
-    return math.sqrt(3.0) * steady_friction(law, rho)
+    f4 = steady_friction(law, rho)
+    if qs.form != LAW_FORMS.index("paper"):
+        return math.sqrt(3.0) * f4
+    mu = f4
+    for _ in range(50):  # a contraction: |d mu / d mu| < 0.2 for any F4 < 1
+        mu = f4 * math.sqrt(1.0 + 2.0 * jaky_k0(mu) ** 2)
+    return mu
 
 
 def jaky_k0(mu):

@@ -462,7 +462,10 @@ class Stepper:
     def filter_density(self, p):
         """Re-estimate the bulk density of the awake parted particles (``sph.density_filter_every``):
         the larger of the Shepard-filtered density and the summed density over the lattice's gain
-        (:func:`hybridgran.sph.state.lattice_summation_gain`); their tension moves with it. A parted
+        (:func:`hybridgran.sph.state.lattice_summation_gain`), the latter at most the bed's rho0 (it
+        is there to find crowds; a disordered packing sums a few per cent above a lattice of the same
+        density); their tension moves with it (not in the paper form, whose stress follows its
+        strain: there only the loose rule below applies). A parted
         particle carries no stress that would restore its density, so continuity alone leaves one
         loosened amid the dense deposit (Shepard lifts it to its neighbours') and lets parted
         particles crowd unresisted (the summation sees the crowd: they carry again). A compressive
@@ -487,15 +490,17 @@ class Stepper:
         )
         act = self.active(p)
         is_parted = p.sig_int[act, :3].sum(axis=1) <= 0.0
-        parted = act[is_parted]
         loose = act[~is_parted & (p.rho[act] < s.qs.phi_critical * s.qs.rho_particle)]
-        rho_old = p.rho[parted]
-        p.rho[parted] = np.maximum(shepard[parted], summed[parted] / s.summation_gain)
         p.rho[loose] = shepard[loose]
-        if s.qs.form != PAPER:
-            self.kernels.shift_parted_tension(
-                active=parted, sig_int=p.sig_int, rho_old=rho_old, rho=p.rho, table=s.table, qs=s.qs
-            )
+        if s.qs.form == PAPER:  # its stress follows its strain, which a density does not move
+            return
+        parted = act[is_parted]
+        rho_old = p.rho[parted]
+        crowd = np.minimum(summed[parted] / s.summation_gain, s.rho0)
+        p.rho[parted] = np.maximum(shepard[parted], crowd)
+        self.kernels.shift_parted_tension(
+            active=parted, sig_int=p.sig_int, rho_old=rho_old, rho=p.rho, table=s.table, qs=s.qs
+        )
 
     def check(self, p, step, t, dt, stage="collapse"):
         """Raise InstabilityError naming the term, the particles, the step and the time."""

@@ -18,10 +18,10 @@ sigma_zz the weight of the column above, sigma_xx = sigma_yy = K0 sigma_zz with 
 K0 = 1 - sin(atan mu) (Jaky 1944, J. Soc. Hung. Archit. Eng.; the at-rest ratio of a normally
 consolidated granular fill), mu = tan of the friction angle the form's cone carries on the plane of
 a steady simple shear (:func:`hybridgran.sph.state.shear_plane_friction`): sqrt(3) mu_ss for the
-elastoplastic and paper forms, mu_s for ``mu_i``. Where the front/back walls carry
-friction the column is Janssen's (1895): sigma_zz = rho g lam (1 - exp(-d / lam)),
-lam = W / (2 mu_w K0). The settling stage then runs at full gravity: it removes the lattice's
-discretisation error, not the weight.
+elastoplastic form, mu_s for ``mu_i``, mu_ss sqrt(1 + 2 K0^2) for the paper form (it keeps
+sigma0). Where the front/back walls carry friction the column is Janssen's (1895):
+sigma_zz = rho g lam (1 - exp(-d / lam)), lam = W / (2 mu_w K0). The settling stage then runs at
+full gravity: it removes the lattice's discretisation error, not the weight.
 
 Steady friction mu_ss: the law's F4 (tau/P in simple shear) at the data's largest shear strain and
 the scene's initial bulk density (clamped to the law's range); ``mu_i``: mu_s.
@@ -86,7 +86,7 @@ Choices the paper leaves open, and why:
   for equal normal stresses), mu_m = max(F4(e_acc, rho), mu_ss): the law's hardening with its
   steady friction as a floor. Without a floor the settled bed (e_acc = 0) starts frictionless
   (F4(0) = 0), and F4 at the data's smallest shear strain (0.005-0.013 for the embedded law) is
-  below the 0.27 that the K0 state mobilises in this measure ((1 - K0)/(1 + 2 K0)), so the settled
+  below what the K0 state mobilises in this measure ((1 - K0)/(1 + 2 K0)), so the settled
   state would be returned to isotropy at the first step. With the floor the form is a
   Drucker-Prager cone of the law's steady friction (as Bui et al. 2008, with a constant friction
   angle) wherever F4 has not hardened past it, and the law's F4 beyond; the floor gives up the
