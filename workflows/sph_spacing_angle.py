@@ -4,11 +4,12 @@ carries: does the angle at rest approach the cone's friction angle as the flowin
 One-sided paper bed (the built-in scene, its law form), to rest, at each spacing from three starts
 (the lattice, and two starts perturbed by 1e-3 spacings: the round-off spread of a single run).
 2-D plane strain with the 5 mm channel's side-wall drag by default (cheap enough for 0.44 mm), and
-the quasi-3-D scene as run by `validate` with --dimension 3. The cone's shear-plane friction angle is
+the quasi-3-D scene as run by `validate` with --dimension 3. A folder of an earlier code version is
+reused run by run (same command line): give each version its own --out. The cone's shear-plane friction angle is
 atan of :func:`hybridgran.sph.state.shear_plane_friction` at the bed's density: what a uniform layer
 of the material, sheared to steady flow, rests at.
 
-    python workflows/sph_spacing_angle.py --out docs/sph_spacing             # 2-D, ~6 min on 2 cores
+    python workflows/sph_spacing_angle.py --out docs/sph_spacing             # 2-D
     python workflows/sph_spacing_angle.py --out DIR --dimension 3 --starts 1 --spacings 0.00123 0.00087
 """
 
@@ -18,7 +19,9 @@ import statistics
 from pathlib import Path
 
 from hybridgran.bench.runs import perturbed, run_collapse_case
-from hybridgran.config.scene import load_scene
+from hybridgran.cli.options import add_set
+from hybridgran.config.scene import SCHEMA, load_scene
+from hybridgran.config.schema import parse_overrides
 from hybridgran.io.files import write_json
 from hybridgran.sph.state import make_setup, shear_plane_friction
 
@@ -33,11 +36,12 @@ def cone_angle_deg(form, dimension):
     return math.degrees(math.atan(shear_plane_friction(setup.qs, setup.law, setup.rho0)))
 
 
-def run_series(out, form, dimension, spacings, timeout_s, starts=3):
+def run_series(out, form, dimension, spacings, timeout_s, starts=3, extra=None):
     rows = []
     for dx in spacings:
         for seed in SEEDS[:starts]:
-            settings = {**SETTINGS, "law.form": form, "physics.dimension": dimension, "sph.spacing_m": dx}
+            settings = {**SETTINGS, **(extra or {}), "law.form": form, "physics.dimension": dimension}
+            settings["sph.spacing_m"] = dx
             if seed is not None:
                 settings = perturbed(settings, seed)
             label = f"{form}_{dimension}d_dx{dx * 1e3:.3g}mm" + ("" if seed is None else f"_seed{seed}")
@@ -74,9 +78,10 @@ def by_spacing(rows):
     return out
 
 
-def markdown(table, cone_deg, form, dimension):
+def markdown(table, cone_deg, form, dimension, settings=None):
+    given = "".join(f", `{k}={v}`" for k, v in (settings or {}).items())
     lines = [
-        f"SPH `{form}`, {dimension}-D, one-sided paper bed; cone shear-plane friction angle {cone_deg:.1f}°.",
+        f"SPH `{form}`, {dimension}-D, one-sided paper bed{given}; cone shear-plane friction angle {cone_deg:.1f}°.",
         "",
         "| spacing (mm) | particles | starts | runout (mm) | final height (mm) | angle (°) | angle spread (°) |",
         "|---|---|---|---|---|---|---|",
@@ -103,14 +108,17 @@ def main(argv=None):
     p.add_argument("--starts", type=int, default=len(SEEDS), choices=range(1, len(SEEDS) + 1),
                    help="starts per spacing: the lattice, then perturbed ones (default 3)")  # fmt: skip
     p.add_argument("--timeout", type=float, default=3600, help="per run, s")
+    add_set(p, "sph.density_filter_every=0")
     args = p.parse_args(argv)
+    extra = parse_overrides(args.set, SCHEMA)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = run_series(args.out, args.form, args.dimension, args.spacings, args.timeout, args.starts)
+    rows = run_series(args.out, args.form, args.dimension, args.spacings, args.timeout, args.starts, extra)
     cone = cone_angle_deg(args.form, args.dimension)
     table = by_spacing(rows)
     stem = f"{args.form}_{args.dimension}d"
-    write_json(args.out / f"{stem}.json", {"cone_angle_deg": cone, "by_spacing": table, "rows": rows})
-    text = markdown(table, cone, args.form, args.dimension)
+    result = {"cone_angle_deg": cone, "settings": extra, "by_spacing": table, "rows": rows}
+    write_json(args.out / f"{stem}.json", result)
+    text = markdown(table, cone, args.form, args.dimension, extra)
     (args.out / f"{stem}.md").write_text(text, encoding="utf-8")
     print(text)
     return 0
