@@ -63,16 +63,16 @@ def test_spacing_series_summarises_each_spacing_over_its_starts():
     module = workflow("sph_spacing_angle")
     rows = [
         {"spacing_m": 2e-3, "status": "ok", "n_particles": 10, "runout_m": 0.10, "final_height_m": 0.05,
-         "angle_of_repose_deg": 30.0},
+         "angle_of_repose_deg": 30.0, "at_rest": True},
         {"spacing_m": 2e-3, "status": "ok", "n_particles": 10, "runout_m": 0.12, "final_height_m": 0.05,
-         "angle_of_repose_deg": 34.0},
+         "angle_of_repose_deg": 34.0, "at_rest": False},
         {"spacing_m": 2e-3, "status": "unstable-diagnosed", "n_particles": None, "runout_m": None,
          "final_height_m": None, "angle_of_repose_deg": None},
         {"spacing_m": 1e-3, "status": "failed", "n_particles": None, "runout_m": None, "final_height_m": None,
          "angle_of_repose_deg": None},
     ]  # fmt: skip
     coarse, fine = module.by_spacing(rows)
-    assert coarse["runs"] == 2 and fine["runs"] == 0
+    assert coarse["runs"] == 2 and coarse["at_rest"] == 1 and fine["runs"] == 0
     assert coarse["runout_m"] == pytest.approx(0.11) and coarse["angle_of_repose_deg_spread"] == pytest.approx(4.0)
     assert fine["angle_of_repose_deg"] is None
     assert "| 1 | | 0 |" in module.markdown([coarse, fine], 31.3, "elastoplastic", 2)

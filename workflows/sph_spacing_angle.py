@@ -70,6 +70,7 @@ def by_spacing(rows):
     for dx in sorted({r["spacing_m"] for r in rows}, reverse=True):
         ok = [r for r in rows if r["spacing_m"] == dx and r["status"] == "ok"]
         entry = {"spacing_m": dx, "runs": len(ok), "n_particles": ok[0]["n_particles"] if ok else None}
+        entry["at_rest"] = sum(bool(r["at_rest"]) for r in ok)
         for k in MEASURES:
             values = [r[k] for r in ok if r[k] is not None]
             entry[k] = statistics.fmean(values) if values else None
@@ -83,7 +84,7 @@ def markdown(table, cone_deg, form, dimension, settings=None):
     lines = [
         f"SPH `{form}`, {dimension}-D, one-sided paper bed{given}; cone shear-plane friction angle {cone_deg:.1f}°.",
         "",
-        "| spacing (mm) | particles | starts | runout (mm) | final height (mm) | angle (°) | angle spread (°) |",
+        "| spacing (mm) | particles | starts (at rest) | runout (mm) | height (mm) | angle (°) | its spread (°) |",
         "|---|---|---|---|---|---|---|",
     ]
     for e in table:
@@ -92,8 +93,8 @@ def markdown(table, cone_deg, form, dimension, settings=None):
             continue
         spread = e["angle_of_repose_deg_spread"]
         lines.append(
-            f"| {e['spacing_m'] * 1e3:.3g} | {e['n_particles']} | {e['runs']} | {e['runout_m'] * 1e3:.1f} | "
-            f"{e['final_height_m'] * 1e3:.1f} | {e['angle_of_repose_deg']:.1f} | "
+            f"| {e['spacing_m'] * 1e3:.3g} | {e['n_particles']} | {e['runs']} ({e['at_rest']}) | "
+            f"{e['runout_m'] * 1e3:.1f} | {e['final_height_m'] * 1e3:.1f} | {e['angle_of_repose_deg']:.1f} | "
             f"{'' if spread is None else f'{spread:.1f}'} |"
         )
     return "\n".join(lines) + "\n"
