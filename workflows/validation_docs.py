@@ -8,7 +8,8 @@ maps are embedded in it) and, per case, summary.json and profiles.csv cut to the
 (the profile times of validation.json, every 0.1 s and the last frame), and writes README.md: the
 reference, every run against it, the targets and the cost ratio, from validation.json alone. Paths
 under the run folder become relative to the docs folder, packaged files read hybridgran/..., so no
-machine's paths are kept. A partial validation (a series still running) is copied as it stands.
+machine's paths are kept. A partial validation (a series still running) is copied as it stands;
+case folders of an earlier validation are removed.
 """
 
 import argparse
@@ -65,8 +66,9 @@ def pm(ref, unc, key, scale=1.0):
     return f"{fmt(ref[key], scale)} ± {fmt(unc[key], scale)}"
 
 
-def readme(v):
-    """docs/validation/README.md from the validation dict ``v``."""
+def readme(v, note=None):
+    """docs/validation/README.md from the validation dict ``v``; ``note``: a paragraph under the title
+    (what the run left out, e.g.)."""
     lines = [
         f"# `hybridgran validate --preset {v['preset']}`: the SPH law forms against the DEM",
         "",
@@ -74,6 +76,8 @@ def readme(v):
         "[validation.html](validation.html): profiles and packing maps); each case's summary.json and",
         "profiles.csv are under [cases/](cases/).",
     ]
+    if note:
+        lines += ["", note]
     if v["status"] == "partial":
         lines += ["", f"**Partial**: {len(v['pending'])} case(s) still to run: {', '.join(v['pending'])}."]
     for scene, ref in v["references"].items():
@@ -142,10 +146,15 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path, help="the --out folder of hybridgran validate")
     parser.add_argument("docs", type=Path, help="where to keep the results (docs/validation)")
+    parser.add_argument("--note", help="a paragraph for the README, under its title")
     args = parser.parse_args(argv)
     run_dir = args.run.resolve()
     v = json.loads((run_dir / "validation.json").read_text())
     args.docs.mkdir(parents=True, exist_ok=True)
+    names = {Path(case["dir"]).name for case in v["cases"]}
+    for old in (args.docs / "cases").glob("*"):
+        if old.is_dir() and old.name not in names:  # a case of an earlier validation, this tool's copy
+            shutil.rmtree(old)
     for case in v["cases"]:
         src = Path(case["dir"])
         dst = args.docs / "cases" / src.name
@@ -160,7 +169,7 @@ def main(argv=None):
     kept = relative(v, run_dir)
     write_json(args.docs / "validation.json", kept)
     shutil.copyfile(run_dir / "validation.html", args.docs / "validation.html")
-    (args.docs / "README.md").write_text(readme(kept), encoding="utf-8")
+    (args.docs / "README.md").write_text(readme(kept, args.note), encoding="utf-8")
     print(args.docs / "README.md")
 
 
