@@ -28,7 +28,7 @@ from hybridgran.sph.state import make_setup, shear_plane_friction
 SPACINGS_M = (0.00246, 0.00174, 0.00123, 0.00087, 0.000615, 0.000435)
 SEEDS = (None, 1, 2)  # None: the unperturbed lattice
 SETTINGS = {"output.vtu": False, "output.figures": False, "sph.checkpoint_every": 0}
-MEASURES = ("runout_m", "final_height_m", "angle_of_repose_deg")
+MEASURES = ("runout_m", "final_height_m", "angle_of_repose_deg", "loose_fraction_at_rest")
 
 
 def cone_angle_deg(form, dimension):
@@ -72,11 +72,15 @@ def by_spacing(rows):
         entry = {"spacing_m": dx, "runs": len(ok), "n_particles": ok[0]["n_particles"] if ok else None}
         entry["at_rest"] = sum(bool(r["at_rest"]) for r in ok)
         for k in MEASURES:
-            values = [r[k] for r in ok if r[k] is not None]
+            values = [r[k] for r in ok if r.get(k) is not None]
             entry[k] = statistics.fmean(values) if values else None
             entry[k + "_spread"] = max(values) - min(values) if len(values) > 1 else None
         out.append(entry)
     return out
+
+
+def fmt(value, digits):
+    return "" if value is None else f"{value:.{digits}f}"
 
 
 def markdown(table, cone_deg, form, dimension, settings=None):
@@ -84,18 +88,18 @@ def markdown(table, cone_deg, form, dimension, settings=None):
     lines = [
         f"SPH `{form}`, {dimension}-D, one-sided paper bed{given}; cone shear-plane friction angle {cone_deg:.1f}°.",
         "",
-        "| spacing (mm) | particles | starts (at rest) | runout (mm) | height (mm) | angle (°) | its spread (°) |",
-        "|---|---|---|---|---|---|---|",
+        "| spacing (mm) | particles | starts (at rest) | runout (mm) | height (mm) | angle (°) | spread (°) | loose |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for e in table:
         if not e["runs"]:
-            lines.append(f"| {e['spacing_m'] * 1e3:.3g} | | 0 | | | | |")
+            lines.append(f"| {e['spacing_m'] * 1e3:.3g} | | 0 | | | | | |")
             continue
         spread = e["angle_of_repose_deg_spread"]
         lines.append(
             f"| {e['spacing_m'] * 1e3:.3g} | {e['n_particles']} | {e['runs']} ({e['at_rest']}) | "
             f"{e['runout_m'] * 1e3:.1f} | {e['final_height_m'] * 1e3:.1f} | {e['angle_of_repose_deg']:.1f} | "
-            f"{'' if spread is None else f'{spread:.1f}'} |"
+            f"{'' if spread is None else f'{spread:.1f}'} | {fmt(e['loose_fraction_at_rest'], 3)} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -116,7 +120,7 @@ def main(argv=None):
     rows = run_series(args.out, args.form, args.dimension, args.spacings, args.timeout, args.starts, extra)
     cone = cone_angle_deg(args.form, args.dimension)
     table = by_spacing(rows)
-    stem = f"{args.form}_{args.dimension}d"
+    stem = f"{args.form}_{args.dimension}d" + "".join(f"_{k.split('.')[-1]}{v}" for k, v in extra.items())
     result = {"cone_angle_deg": cone, "settings": extra, "by_spacing": table, "rows": rows}
     write_json(args.out / f"{stem}.json", result)
     text = markdown(table, cone, args.form, args.dimension, extra)
