@@ -467,6 +467,8 @@ SCENE_CONSTANTS = {
     "sph.artificial_stress": "SPH numerics: Gray et al. epsilon (the scene file)",
     "sph.sleep_speed_mps": "SPH numerics: sleep threshold (docs/model.md: 1 mm/s, 1/20 of the at-rest energy)",
     "sph.sleep_after_s": "SPH numerics: time below the sleep speed (hybridgran/config/scene.py default)",
+    "sph.density_filter_every": "SPH numerics: steps between density re-estimates of parted and loose particles"
+    " (hybridgran/config/scene.py default; LIGGGHTS's fix sph/density/corr example)",
     "sph.settle_damping_per_s": "SPH settling: velocity relaxation (hybridgran/config/scene.py default)",
     "physics.settle_time_s": "SPH settling: longest settling stage (the scene file)",
     "physics.initial_packing": "SPH: packing of the lattice bed (the scene file; the DEM's settled bed is 0.59)",
