@@ -464,15 +464,14 @@ class Stepper:
         the larger of the Shepard-filtered density and the summed density over the lattice's gain
         (:func:`hybridgran.sph.state.lattice_summation_gain`), the latter at most the bed's rho0 (it
         is there to find crowds; a disordered packing sums a few per cent above a lattice of the same
-        density); their tension moves with it (not in the paper form, whose stress follows its
-        strain: there only the loose rule below applies). A parted
-        particle carries no stress that would restore its density, so continuity alone leaves one
-        loosened amid the dense deposit (Shepard lifts it to its neighbours') and lets parted
-        particles crowd unresisted (the summation sees the crowd: they carry again). A compressive
-        particle keeps its continuity density, which its stress has answered all along (filtered too,
-        fine beds clumped: docs/measurements.md), save one looser than phi_c: the loose phase, which
-        takes its neighbours' (Shepard's) density.
-        A sleeper keeps its density, and may have no row to filter with."""
+        density); their tension moves with it. A parted particle carries no stress that would restore
+        its density, so continuity alone leaves one loosened amid the dense deposit (Shepard lifts it
+        to its neighbours') and lets parted particles crowd unresisted (the summation sees the crowd:
+        they carry again). In the paper form, whose stress follows its strain, none of this applies.
+        A compressive particle keeps its continuity density, which its stress has answered all along
+        (filtered too, fine beds clumped: docs/measurements.md), save one looser than phi_c, the
+        loose phase, which takes its neighbours' (Shepard's) density, in every form. A sleeper keeps
+        its density, and may have no row to filter with."""
         s = self.setup
         shepard, summed = np.empty(p.nf), np.empty(p.nf)
         kernel = self.kernels.shepard_density_3d if s.dim == 3 else self.kernels.shepard_density_2d
